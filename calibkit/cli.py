@@ -1,0 +1,115 @@
+"""``calibkit`` command line: inspect, project, unproject and convert camera calibrations."""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from calibkit.cli_support import ArgumentParser, UserError, atomic_write_bytes, run_cli
+from calibkit.io import load_camera, save_camera
+
+MODEL_CHOICES = ("mei", "ocam", "kb", "ds", "eucm", "pinhole")
+
+
+def _read_array(path: str, columns: int) -> np.ndarray:
+    """A float array of shape (..., columns) from a .npy file (never unpickled)."""
+    try:
+        array = np.load(path, allow_pickle=False)
+    except FileNotFoundError:
+        raise UserError(f"{path}: no such file") from None
+    except (OSError, ValueError) as error:
+        raise UserError(f"{path}: not a readable .npy array ({error})") from None
+    if array.ndim < 1 or array.shape[-1] != columns or not np.issubdtype(array.dtype, np.number):
+        raise UserError(f"{path}: expected a numeric array of shape (..., {columns}), got {array.shape} "
+                        f"{array.dtype}")
+    return array.astype(np.float64)
+
+
+def _write_array(path: str, array: np.ndarray) -> None:
+    import io
+
+    buffer = io.BytesIO()
+    np.save(buffer, array, allow_pickle=False)
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+def _info(args) -> None:
+    camera = load_camera(args.file, tangential=not args.radial_only)
+    description = camera.to_dict()
+    uv, valid = camera.project(np.array([0.0, 0.0, 1.0]))
+    description["principal_point_px"] = [float(uv[0]), float(uv[1])] if valid else None
+    from calibkit.convert import sample_field_of_view
+
+    _, rays = sample_field_of_view(camera, grid=128)
+    description["field_of_view_deg"] = float(2 * np.degrees(np.arccos(np.min(rays[:, 2])))) if len(rays) else 0.0
+    print(json.dumps(description, indent=2))
+
+
+def _project(args) -> None:
+    camera = load_camera(args.file, tangential=not args.radial_only)
+    points = _read_array(args.points, 3)
+    uv, valid = camera.project(points)
+    _write_array(args.out, uv)
+    print(f"{int(np.sum(valid))} of {valid.size} points project validly; invalid pixels are NaN in {args.out}")
+
+
+def _unproject(args) -> None:
+    camera = load_camera(args.file, tangential=not args.radial_only)
+    pixels = _read_array(args.pixels, 2)
+    rays, valid = camera.unproject(pixels)
+    _write_array(args.out, rays)
+    print(f"{int(np.sum(valid))} of {valid.size} pixels unproject validly; invalid rays are NaN in {args.out}")
+
+
+def _convert_model(args) -> None:
+    from calibkit.convert import convert_model
+
+    camera = load_camera(args.file, tangential=not args.radial_only)
+    fitted, report = convert_model(camera, args.to, order=args.order, fov_deg=args.fov)
+    save_camera(fitted, args.out)
+    print(f"{camera.model} -> {fitted.model}: {report.summary()}")
+    print(f"wrote {args.out}")
+
+
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog="calibkit", description="Fisheye camera models, ray tables and calibration.")
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=ArgumentParser)
+
+    def command(name, handler, help_text):
+        sub = commands.add_parser(name, help=help_text, description=help_text)
+        sub.set_defaults(handler=handler)
+        sub.add_argument("file", help="calibration file: KITTI-360/camodocal YAML, OCamCalib calib_results.txt, "
+                                      "or the project's .json/.yaml")
+        sub.add_argument("--radial-only", action="store_true",
+                         help="MEI: ignore p1, p2 as the official KITTI-360 code does")
+        return sub
+
+    command("info", _info, "print the model, parameters, principal point and field of view as JSON")
+    sub = command("project", _project, "project camera-frame points (N..., 3) of a .npy file to pixels")
+    sub.add_argument("points", help=".npy array (..., 3) of points in the camera frame (x right, y down, z fwd)")
+    sub.add_argument("out", help=".npy output (..., 2) of pixels (u = column, v = row); NaN where invalid")
+    sub = command("unproject", _unproject, "unproject pixels (..., 2) of a .npy file to unit rays")
+    sub.add_argument("pixels", help=".npy array (..., 2) of pixels (u = column, v = row)")
+    sub.add_argument("out", help=".npy output (..., 3) of unit rays; NaN where invalid")
+    sub = command("convert-model", _convert_model, "least-squares refit of the calibration as another model")
+    sub.add_argument("--to", required=True, choices=MODEL_CHOICES, help="target model")
+    sub.add_argument("--order", type=int, default=4, help="OCam taylor order (default 4: five coefficients)")
+    sub.add_argument("--fov", type=float, help="fit only rays inside this full field of view in degrees")
+    sub.add_argument("out", help="output calibration (.json, .yaml, or .txt for OCam)")
+    return parser
+
+
+def _main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    args.handler(args)
+    return 0
+
+
+def main(argv=None) -> int:
+    return run_cli("calibkit", _main, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
