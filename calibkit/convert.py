@@ -14,6 +14,7 @@ from scipy.optimize import least_squares
 
 from calibkit.errors import CalibrationError
 from calibkit.models import EUCM, MEI, CameraModel, DoubleSphere, KannalaBrandt, OCam, Pinhole
+from calibkit.models.ocam import fit_direct_polynomial
 
 INVALID_RESIDUAL_PX = 100.0
 
@@ -77,13 +78,7 @@ def _linear_ocam(cx, cy, pixels, rays, width, height, order=4):
     rho = np.hypot(x, y)
     keep = rho > 1e-6
     n = np.hypot(rays[keep, 0], rays[keep, 1])
-    height_target = -rays[keep, 2] / n * rho[keep]  # f(rho) = rho * (native z / n)
-    weight = n * n / rho[keep]  # d(incidence) / d(f) for a unit ray
-    powers = np.array([0] + list(range(2, order + 1)))
-    unit = np.max(rho[keep])  # columns in units of the largest radius keep the system well conditioned
-    design = (rho[keep, None] / unit) ** powers
-    coefficients = np.linalg.lstsq(design * weight[:, None], height_target * weight, rcond=None)[0] / unit ** powers
-    ss = (coefficients[0], 0.0, *coefficients[1:])
+    ss = fit_direct_polynomial(rho[keep], -rays[keep, 2] / n * rho[keep], order)  # f(rho) = rho * z_native / n
     return OCam(ss=ss, invpol=(), xc=cy, yc=cx, c=1.0, d=0.0, e=0.0, width=width, height=height)
 
 

@@ -157,15 +157,23 @@ class OCam(CameraModel):
         radius = min(width, height) / 2 if radius is None else radius
         focal = radius / math.radians(fov_deg / 2)
         rho = np.linspace(radius * 1e-3, radius, 2000)
-        angle = rho / focal
-        target = -rho * np.cos(angle) / np.sin(angle)
-        powers = [0] + list(range(2, order + 1))
-        weights = rho / (rho ** 2 + target ** 2)  # d(angle) / d(f)
-        design = np.stack([rho ** p for p in powers], axis=1) * weights[:, None]
-        solution = np.linalg.lstsq(design, target * weights, rcond=None)[0]
-        ss = [solution[0], 0.0] + list(solution[1:])
+        ss = fit_direct_polynomial(rho, -rho / np.tan(rho / focal), order)
         model = cls(ss=tuple(ss), invpol=(), xc=cy, yc=cx, c=1.0, d=0.0, e=0.0, width=width, height=height)
         return model.with_fitted_invpol(rho_limit=radius)
+
+
+def fit_direct_polynomial(rho, height, order: int = 4) -> tuple:
+    """``ss = (a0, 0, a2, ..., a_order)`` fitting native heights ``f(rho) = height`` (negative in front).
+
+    Weighted linear least squares whose residual approximates the incidence-angle error; columns are scaled
+    by the largest radius so that high orders stay well conditioned."""
+    rho, height = np.asarray(rho, dtype=float), np.asarray(height, dtype=float)
+    weight = rho / (rho * rho + height * height)  # d(incidence) / d(f)
+    powers = np.array([0] + list(range(2, order + 1)))
+    unit = float(np.max(rho))
+    design = (rho[:, None] / unit) ** powers
+    solution = np.linalg.lstsq(design * weight[:, None], height * weight, rcond=None)[0] / unit ** powers
+    return (float(solution[0]), 0.0, *map(float, solution[1:]))
 
 
 def fit_inverse_polynomial(model: OCam, tolerance_px: float = 0.01, max_degree: int = 30,

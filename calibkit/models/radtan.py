@@ -19,11 +19,22 @@ class RadTan:
         self.p1, self.p2 = float(p1), float(p2)
         self.function, self.derivative = odd_polynomial(self.radial)
         self.r_end = monotone_limit(self.derivative, r_limit)
+        if self.tangential:
+            self.r_end = self._fold_radius()
         self._inverse = None
 
     @property
     def tangential(self) -> bool:
         return self.p1 != 0.0 or self.p2 != 0.0
+
+    def _fold_radius(self, radii: int = 4000, azimuths: int = 720) -> float:
+        """Largest radius inside which the 2-D mapping keeps a positive Jacobian at every azimuth (so that the
+        distorted image does not fold over and undistortion is unique)."""
+        radius = np.linspace(0.0, self.r_end, radii)[:, None]
+        azimuth = np.linspace(0.0, 2 * np.pi, azimuths, endpoint=False)[None, :]
+        j11, j12, j21, j22 = self._jacobian(radius * np.cos(azimuth), radius * np.sin(azimuth))
+        folded = np.nonzero(np.any(j11 * j22 - j12 * j21 <= 0, axis=1))[0]
+        return float(radius[folded[0] - 1, 0]) if folded.size else self.r_end
 
     def radial_factor(self, r2):
         acc = 0.0
@@ -32,7 +43,7 @@ class RadTan:
         return 1.0 + acc
 
     def monotone(self, r2):
-        """True where the radial mapping still increases (inside the invertible region)."""
+        """True inside the invertible region (radial mapping increasing, no fold)."""
         return (r2 <= self.r_end * self.r_end) & (self.derivative(r2 ** 0.5, None) > 0)
 
     def distort(self, mx, my):
