@@ -60,6 +60,10 @@ class _NumpyOps:
         return mask
 
     @staticmethod
+    def eps(x) -> float:
+        return float(np.finfo(x.dtype).eps) if np.issubdtype(x.dtype, np.floating) else float(np.finfo(float).eps)
+
+    @staticmethod
     def any(x):
         return bool(np.any(x))
 
@@ -129,6 +133,9 @@ class _TorchOps:
 
     def mask_from_numpy(self, mask, like):
         return self.torch.from_numpy(np.ascontiguousarray(mask)).to(like.device)
+
+    def eps(self, x) -> float:
+        return float(self.torch.finfo(x.dtype).eps)
 
     def any(self, x):
         return bool(self.torch.any(x))

@@ -27,8 +27,9 @@ def looks_like_opencv_yaml(text: str) -> bool:
 
 
 def line_of(text: str, key: str) -> int | None:
-    """1-based line of the first ``key:`` (YAML) or ``"key":`` (JSON) in ``text``."""
-    match = re.search(rf'^\s*"?{re.escape(key)}"?\s*:', text, re.M)
+    """1-based line of the first ``key:`` (YAML, at a line start) or ``"key":`` (JSON) in ``text``."""
+    match = (re.search(rf"^\s*{re.escape(key)}\s*:", text, re.M)
+             or re.search(rf'"{re.escape(key)}"\s*:', text))
     return text.count("\n", 0, match.start()) + 1 if match else None
 
 

@@ -45,8 +45,11 @@ class MonotoneInverse:
         self.y_table = function(self.x_table, _NUMPY)
         self.y_end = float(self.y_table[-1])
 
-    def __call__(self, target, ops, max_iterations: int = 12, tolerance: float = 1e-15):
-        """``(x, valid)`` for ``target`` of any shape; valid where ``0 <= target <= function(x_end)``."""
+    def __call__(self, target, ops, max_iterations: int = 12):
+        """``(x, valid)`` for ``target`` of any shape; valid where ``0 <= target <= function(x_end)`` and Newton
+        converged (steps below ``max(1e-9, 100 eps)`` relative to the range, eps of the input's dtype)."""
+        scale = max(1.0, self.x_end)
+        done, converged_below = 8 * ops.eps(target) * scale, max(1e-9, 100 * ops.eps(target)) * scale
         target_values = ops.to_numpy(target).astype(np.float64)
         in_range = (target_values >= 0) & (target_values <= self.y_end * (1 + 1e-12))
         x = ops.asarray(np.interp(target_values, self.y_table, self.x_table), like=target)
@@ -55,8 +58,8 @@ class MonotoneInverse:
             step = (self.function(x, ops) - target) / self.derivative(x, ops)
             x = ops.clip(x - step, 0.0, self.x_end)
             step_size = np.abs(ops.to_numpy(step))
-            converged = step_size <= 1e-9 * max(1.0, self.x_end)
-            if float(np.max(step_size, where=in_range, initial=0.0)) <= tolerance * max(1.0, self.x_end):
+            converged = step_size <= converged_below
+            if float(np.max(step_size, where=in_range, initial=0.0)) <= done:
                 break
         valid = ops.mask_from_numpy(in_range & converged, like=target)
         return x, valid

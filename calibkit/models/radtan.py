@@ -78,6 +78,7 @@ class RadTan:
         mx, my = dx * scale, dy * scale
         if not self.tangential:
             return mx, my, valid
+        done = 8 * ops.eps(dx)
         for _ in range(max_iterations):
             ex, ey = self.distort(mx, my)
             ex, ey = ex - dx, ey - dy
@@ -88,10 +89,11 @@ class RadTan:
             step_y = (j11 * ey - j21 * ex) / safe_det
             mx, my = mx - step_x, my - step_y
             largest = float(np.nanmax(np.abs(ops.to_numpy(step_x)) + np.abs(ops.to_numpy(step_y)), initial=0.0))
-            if largest <= 1e-15:
+            if largest <= done:
                 break
         ex, ey = self.distort(mx, my)
         residual = ops.abs(ex - dx) + ops.abs(ey - dy)
         j11, j12, j21, j22 = self._jacobian(mx, my)
-        valid = (residual <= 1e-10 * (1.0 + rd)) & (j11 * j22 - j12 * j21 > 0) & self.monotone(mx * mx + my * my)
+        tolerance = max(1e-10, 1000 * ops.eps(dx))
+        valid = (residual <= tolerance * (1.0 + rd)) & (j11 * j22 - j12 * j21 > 0) & self.monotone(mx * mx + my * my)
         return mx, my, valid
