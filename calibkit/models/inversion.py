@@ -47,13 +47,15 @@ class MonotoneInverse:
 
     def __call__(self, target, ops, max_iterations: int = 12):
         """``(x, valid)`` for ``target`` of any shape; valid where ``0 <= target <= function(x_end)`` and Newton
-        converged (steps below ``max(1e-9, 100 eps)`` relative to the range, eps of the input's dtype)."""
+        converged (last step below ``sqrt(eps)`` of the input's dtype, relative to the range)."""
         scale = max(1.0, self.x_end)
-        done, converged_below = 8 * ops.eps(target) * scale, max(1e-9, 100 * ops.eps(target)) * scale
+        # after a step of size s the error is about s^2 (quadratic convergence): stop once s <= sqrt(eps) / 10
+        done = 0.1 * ops.eps(target) ** 0.5 * scale
+        converged_below = ops.eps(target) ** 0.5 * scale
         target_values = ops.to_numpy(target).astype(np.float64)
         in_range = (target_values >= 0) & (target_values <= self.y_end * (1 + 1e-12))
         x = ops.asarray(np.interp(target_values, self.y_table, self.x_table), like=target)
-        converged = False
+        converged = np.zeros(target_values.shape, dtype=bool)
         for _ in range(max_iterations):
             step = (self.function(x, ops) - target) / self.derivative(x, ops)
             x = ops.clip(x - step, 0.0, self.x_end)

@@ -78,7 +78,8 @@ class RadTan:
         mx, my = dx * scale, dy * scale
         if not self.tangential:
             return mx, my, valid
-        done = 8 * ops.eps(dx)
+        done = 0.1 * ops.eps(dx) ** 0.5  # the error after a step of size s is about s^2
+        converged_below = ops.eps(dx) ** 0.5
         for _ in range(max_iterations):
             ex, ey = self.distort(mx, my)
             ex, ey = ex - dx, ey - dy
@@ -88,12 +89,10 @@ class RadTan:
             step_x = (j22 * ex - j12 * ey) / safe_det
             step_y = (j11 * ey - j21 * ex) / safe_det
             mx, my = mx - step_x, my - step_y
-            largest = float(np.nanmax(np.abs(ops.to_numpy(step_x)) + np.abs(ops.to_numpy(step_y)), initial=0.0))
+            step = ops.abs(step_x) + ops.abs(step_y)
+            inside = ops.to_numpy(self.monotone(mx * mx + my * my))  # points outside the domain may not converge
+            largest = float(np.nanmax(np.where(inside, ops.to_numpy(step), 0.0), initial=0.0))
             if largest <= done:
                 break
-        ex, ey = self.distort(mx, my)
-        residual = ops.abs(ex - dx) + ops.abs(ey - dy)
-        j11, j12, j21, j22 = self._jacobian(mx, my)
-        tolerance = max(1e-10, 1000 * ops.eps(dx))
-        valid = (residual <= tolerance * (1.0 + rd)) & (j11 * j22 - j12 * j21 > 0) & self.monotone(mx * mx + my * my)
+        valid = (step <= converged_below) & (det > 0) & self.monotone(mx * mx + my * my)
         return mx, my, valid

@@ -1,0 +1,70 @@
+"""The calibkit command line as a user runs it."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import calibkit
+from calib_cameras import KITTI360_YAMLS
+from calibkit.cli import main
+
+
+def test_info_prints_model_and_field_of_view(capsys):
+    assert main(["info", str(KITTI360_YAMLS[0])]) == 0
+    description = json.loads(capsys.readouterr().out)
+    assert description["model"] == "mei" and description["parameters"]["xi"] == 2.213404750785489
+    assert description["field_of_view_deg"] > 190
+
+
+def test_project_and_unproject_files(tmp_path, capsys):
+    camera = calibkit.load_camera(KITTI360_YAMLS[1], tangential=False)
+    points = np.array([[0.5, -0.2, 3.0], [-4.0, 1.0, -0.2], [0.0, 0.0, -1.0]])
+    np.save(tmp_path / "points.npy", points)
+    assert main(["project", "--radial-only", str(KITTI360_YAMLS[1]), str(tmp_path / "points.npy"),
+                 str(tmp_path / "uv.npy")]) == 0
+    assert "2 of 3 points" in capsys.readouterr().out
+    uv = np.load(tmp_path / "uv.npy")
+    expected, _ = camera.project(points)
+    np.testing.assert_array_equal(uv, expected)
+    np.save(tmp_path / "pixels.npy", uv[:2])
+    assert main(["unproject", "--radial-only", str(KITTI360_YAMLS[1]), str(tmp_path / "pixels.npy"),
+                 str(tmp_path / "rays.npy")]) == 0
+    rays = np.load(tmp_path / "rays.npy")
+    np.testing.assert_allclose(rays, points[:2] / np.linalg.norm(points[:2], axis=1, keepdims=True), atol=1e-12)
+
+
+def test_convert_model_writes_a_loadable_calibration(tmp_path, capsys):
+    source = tmp_path / "eucm.json"
+    calibkit.EUCM(300.0, 300.0, 640.0, 480.0, 0.55, 1.0, 1280, 960).save(source)
+    assert main(["convert-model", str(source), "--to", "ocam", str(tmp_path / "calib_results.txt")]) == 0
+    assert "RMS" in capsys.readouterr().out
+    ocam = calibkit.load_camera(tmp_path / "calib_results.txt")
+    assert ocam.model == "ocam" and len(ocam.ss) == 5
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["project", "missing.yaml", "a.npy", "b.npy"], "no such calibration file"),
+    (["info"], "the following arguments are required"),
+    (["convert-model", "x.yaml", "--to", "sphere", "out.json"], "invalid choice"),
+])
+def test_bad_input_exits_2_with_one_line(argv, words, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert exit_code(argv) == 2
+    error = capsys.readouterr().err
+    assert words in error and error.count("\n") == 1
+
+
+def test_points_file_with_wrong_shape_is_rejected(tmp_path, capsys):
+    np.save(tmp_path / "points.npy", np.zeros((4, 2)))
+    assert main(["project", str(KITTI360_YAMLS[0]), str(tmp_path / "points.npy"), str(tmp_path / "o.npy")]) == 2
+    assert "expected a numeric array of shape (..., 3)" in capsys.readouterr().err
+
+
+def exit_code(argv):
+    """What the shell sees: main's return value, or argparse's exit status for usage errors."""
+    try:
+        return main(argv)
+    except SystemExit as stop:
+        return stop.code
