@@ -191,3 +191,20 @@ def fit_inverse_polynomial(model: OCam, tolerance_px: float = 0.01, max_degree: 
         if np.max(np.abs(polynomial(coefficients, theta) - rho)) < tolerance_px:
             return tuple(float(p) for p in coefficients)
     raise CalibrationError(f"invpol: no polynomial up to degree {max_degree} reaches {tolerance_px} px")
+
+
+def to_forward_parameters(model: OCam) -> dict:
+    """The same lens in a +z-forward, (u = column, v = row) parametrisation (cameras-and-calibration spec §2.10):
+    ``(u, v) = [[c', d'], [e', 1]] (x'', y'') + (cx, cy)`` and ray ``(x'', y'', g(rho''))`` in the camera frame with
+    ``g(rho) = sum a_i' rho^i``, ``a_i' = -a_i c^(1-i)``, ``c' = 1/c``, ``d' = e/c``, ``e' = d/c``."""
+    c = model.c
+    return {"coefficients": [-a * c ** (1 - i) for i, a in enumerate(model.ss)], "cx": model.yc, "cy": model.xc,
+            "c": 1 / c, "d": model.e / c, "e": model.d / c, "width": model.width, "height": model.height}
+
+
+def from_forward_parameters(forward: dict, invpol=()) -> OCam:
+    """Inverse of ``to_forward_parameters`` (``invpol`` is carried over unchanged)."""
+    c = 1 / forward["c"]
+    ss = tuple(-a / c ** (1 - i) for i, a in enumerate(forward["coefficients"]))
+    return OCam(ss=ss, invpol=tuple(invpol), xc=forward["cy"], yc=forward["cx"], c=c, d=forward["e"] * c,
+                e=forward["d"] * c, width=forward["width"], height=forward["height"])

@@ -96,3 +96,26 @@ def test_equidistant_lens_reaches_110_degrees():
     assert valid.all()
     focal = 400 / np.radians(110)
     np.testing.assert_allclose(uv[:, 0] - 399.5, focal * angle, atol=0.1)  # ideal equidistant within 0.1 px
+
+
+def test_forward_parametrisation_gives_the_same_rays_and_converts_back():
+    """Spec §2.10 / M-4 on renmengqisheng (a non-identity stretch): a0' = +744.1, rays agree to 1e-5°."""
+    from calibkit.models.ocam import from_forward_parameters, to_forward_parameters
+
+    camera = calibkit.load_camera(SHARED / "ocam" / "renmengqisheng_calib_fisheye.txt")
+    forward = to_forward_parameters(camera)
+    assert abs(forward["coefficients"][0] - 744.1) < 0.05 and forward["coefficients"][1] == 0
+    rng = np.random.default_rng(4)
+    pixels = np.stack([rng.uniform(0, camera.width - 1, 1000), rng.uniform(0, camera.height - 1, 1000)], axis=1)
+    stretch = np.array([[forward["c"], forward["d"]], [forward["e"], 1.0]])
+    sensor = np.linalg.solve(stretch, (pixels - [forward["cx"], forward["cy"]]).T).T
+    height = np.polyval(forward["coefficients"][::-1], np.linalg.norm(sensor, axis=1))
+    rays = np.concatenate([sensor, height[:, None]], axis=1)
+    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+    ours, _ = camera.unproject(pixels)
+    angle = np.degrees(np.arctan2(np.linalg.norm(np.cross(rays, ours), axis=1), np.sum(rays * ours, axis=1)))
+    assert angle.max() < 1e-5
+    back = from_forward_parameters(forward, camera.invpol)
+    for name in ("xc", "yc", "c", "d", "e"):
+        assert abs(getattr(back, name) - getattr(camera, name)) <= 1e-12 * abs(getattr(camera, name))
+    np.testing.assert_allclose(back.ss, camera.ss, rtol=1e-12)
