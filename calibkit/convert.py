@@ -26,10 +26,14 @@ class ConversionReport:
     max_angle_deg: float
     samples: int
     max_incidence_deg: float
+    outside_domain: int
 
     def summary(self) -> str:
-        return (f"{self.samples} rays up to {self.max_incidence_deg:.1f} deg off-axis: RMS {self.rms_px:.4f} px, "
+        text = (f"{self.samples} rays up to {self.max_incidence_deg:.1f} deg off-axis: RMS {self.rms_px:.4f} px, "
                 f"max {self.max_px:.4f} px, max angle {self.max_angle_deg:.5f} deg")
+        if self.outside_domain:
+            text += f"; {self.outside_domain} rays fall outside the fitted model's domain (excluded above)"
+        return text
 
 
 def sample_field_of_view(camera: CameraModel, grid: int = 64):
@@ -175,12 +179,15 @@ def convert_model(source: CameraModel, target: str, grid: int = 64, order: int =
         x, y = fitted._sensor_from_pixel(pixels[:, 0], pixels[:, 1])
         fitted = fitted.with_fitted_invpol(rho_limit=float(np.max(np.hypot(x, y))))
     uv, valid = fitted.project(rays)
-    error = np.linalg.norm(uv - pixels, axis=1)
-    error = np.where(valid, error, np.inf)
     back, back_valid = fitted.unproject(pixels)
-    angle = np.degrees(np.arccos(np.clip(np.sum(back * rays, axis=1), -1.0, 1.0)))
-    angle = np.where(back_valid, angle, 180.0)
+    inside = valid & back_valid
+    if not inside.any():
+        raise CalibrationError(f"{target}: the fit failed: no sampled ray lies inside the fitted model's domain")
+    error = np.linalg.norm(uv[inside] - pixels[inside], axis=1)
+    angle = np.degrees(np.arctan2(np.linalg.norm(np.cross(back[inside], rays[inside]), axis=1),
+                                  np.sum(back[inside] * rays[inside], axis=1)))
     report = ConversionReport(rms_px=float(np.sqrt(np.mean(error ** 2))), max_px=float(np.max(error)),
                               max_angle_deg=float(np.max(angle)), samples=len(pixels),
-                              max_incidence_deg=float(np.degrees(np.arccos(np.min(rays[:, 2])))))
+                              max_incidence_deg=float(np.degrees(np.arccos(np.min(rays[:, 2])))),
+                              outside_domain=int(np.sum(~inside)))
     return fitted, report
