@@ -1,0 +1,39 @@
+"""Board renders: ground-truth corners against sub-pixel corner refinement on the rendered image."""
+from __future__ import annotations
+
+import json
+
+import calibkit
+import cv2
+import numpy as np
+
+from converters.synth.board import random_board_pose, render_board, write_board_set
+
+
+def test_rendered_corners_coincide_with_projected_ground_truth():
+    camera = calibkit.OCam.equidistant(500, 500, 200.0)
+    table = calibkit.ray_table(camera)
+    rng = np.random.default_rng(2)
+    errors = []
+    for _ in range(3):
+        view = render_board(camera, random_board_pose(camera, table, (7, 5), 0.04, rng), (7, 5), 0.04, rng, table)
+        truth = view.corners[view.visible].astype(np.float32)
+        start = truth + rng.uniform(-0.6, 0.6, truth.shape).astype(np.float32)
+        refined = cv2.cornerSubPix(view.image, start.reshape(-1, 1, 2), (5, 5), (-1, -1),
+                                   (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-4))
+        errors += list(refined.reshape(-1, 2) - truth)
+    errors = np.array(errors)
+    assert len(errors) >= 40
+    # The rendering is unbiased to < 0.05 px; single corners scatter by the image noise (sigma 1.5 grey levels).
+    assert np.all(np.abs(np.median(errors, axis=0)) < 0.05)
+    assert np.median(np.linalg.norm(errors, axis=1)) < 0.1
+
+
+def test_board_set_files(tmp_path):
+    camera = calibkit.OCam.equidistant(200, 200, 200.0)
+    calibkit.save_camera(camera, tmp_path / "lens.json")
+    write_board_set(tmp_path / "lens.json", tmp_path / "boards", 2, (5, 4), 0.05, seed=1, dual_fisheye=True)
+    truth = json.loads((tmp_path / "boards" / "synthetic_ground_truth.json").read_text())
+    image = cv2.imread(str(tmp_path / "boards" / truth["views"][0]["file"]))
+    assert image.shape[:2] == (200, 400) and len(truth["views"]) == 2
+    assert len(truth["views"][0]["corners"]["front"]) == 20
