@@ -73,6 +73,26 @@ def _convert_model(args) -> None:
     print(f"wrote {args.out}")
 
 
+def _pattern(text: str) -> tuple[int, int]:
+    try:
+        cols, rows = (int(part) for part in text.lower().split("x"))
+    except ValueError:
+        raise UserError(f"--pattern: expected COLSxROWS inner corners such as 9x6, got {text!r}") from None
+    if cols < 2 or rows < 2:
+        raise UserError(f"--pattern: a board needs at least 2x2 inner corners, got {text!r}")
+    return cols, rows
+
+
+def _synth_board(args) -> None:
+    from converters.synth.board import write_board_set
+
+    if args.views < 1 or args.square <= 0:
+        raise UserError("--views must be at least 1 and --square positive")
+    write_board_set(args.file, Path(args.out), args.views, _pattern(args.pattern), args.square, args.seed,
+                    dual_fisheye=args.dual_fisheye)
+    print(f"wrote {args.views} board views and synthetic_ground_truth.json to {args.out}")
+
+
 def build_parser() -> ArgumentParser:
     parser = ArgumentParser(prog="calibkit", description="Fisheye camera models, ray tables and calibration.")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=ArgumentParser)
@@ -98,6 +118,14 @@ def build_parser() -> ArgumentParser:
     sub.add_argument("--order", type=int, default=4, help="OCam taylor order (default 4: five coefficients)")
     sub.add_argument("--fov", type=float, help="fit only rays inside this full field of view in degrees")
     sub.add_argument("out", help="output calibration (.json, .yaml, or .txt for OCam)")
+    sub = command("synth-board", _synth_board, "render a synthetic checkerboard image set through the camera")
+    sub.add_argument("out", help="output folder (images view_NNN.png and synthetic_ground_truth.json)")
+    sub.add_argument("--views", type=int, required=True, help="number of board views")
+    sub.add_argument("--pattern", required=True, help="inner corners COLSxROWS (OpenCV's convention), e.g. 9x6")
+    sub.add_argument("--square", type=float, required=True, help="square size in metres")
+    sub.add_argument("--seed", type=int, default=0, help="random seed (same seed, same bytes)")
+    sub.add_argument("--dual-fisheye", action="store_true",
+                     help="Dur360BEV-style 2:1 frames holding two back-to-back lenses, each half rotated by 90 deg")
     return parser
 
 

@@ -68,3 +68,33 @@ def exit_code(argv):
         return main(argv)
     except SystemExit as stop:
         return stop.code
+
+
+def test_synth_board_writes_images_and_ground_truth_corners(tmp_path):
+    """The written corners are the projections of the board's inner corners (i * square, j * square, 0) at the
+    written pose, and the image is a checkerboard: dark and bright on either side of a corner."""
+    import cv2
+
+    source = tmp_path / "camera.json"
+    calibkit.EUCM(160.0, 160.0, 199.5, 149.5, 0.6, 1.1, 400, 300).save(source)
+    out = tmp_path / "boards"
+    assert main(["synth-board", str(source), str(out), "--views", "2", "--pattern", "7x5", "--square", "0.05",
+                 "--seed", "3"]) == 0
+    truth = json.loads((out / "synthetic_ground_truth.json").read_text())
+    camera = calibkit.camera_from_dict(truth["camera"])
+    assert camera == calibkit.load_camera(source) and truth["pattern"] == [7, 5]
+    j, i = np.mgrid[0:5, 0:7]
+    board = np.stack([i.ravel() * 0.05, j.ravel() * 0.05, np.zeros(35)], axis=1)
+    for view in truth["views"]:
+        pose = np.array(view["camera_from_board"])
+        corners = np.array([[np.nan, np.nan] if c is None else c for c in view["corners"]], dtype=float)
+        seen = np.isfinite(corners).all(axis=1)
+        assert seen.sum() > 20
+        projected, valid = camera.project(board @ pose[:3, :3].T + pose[:3, 3])
+        assert valid[seen].all()
+        np.testing.assert_allclose(projected[seen], corners[seen], atol=1e-3)
+        image = cv2.imread(str(out / view["file"]), cv2.IMREAD_GRAYSCALE).astype(float)
+        assert image.shape == (300, 400)
+        contrast = [abs(image[int(round(v)) - 2, int(round(u)) - 2] - image[int(round(v)) - 2, int(round(u)) + 2])
+                    for u, v in corners[seen] if 3 <= u < 396 and 3 <= v < 296]
+        assert np.median(contrast) > 30  # black 25 vs white 225 grey levels, blurred and seen obliquely
