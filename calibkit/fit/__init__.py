@@ -1,0 +1,1 @@
+"""Intrinsic calibration from planar-target corners (OCam first; MEI to follow)."""

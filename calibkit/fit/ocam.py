@@ -1,0 +1,36 @@
+"""OCam calibration from checkerboard corners: linear start at the image centre, then joint refinement."""
+from __future__ import annotations
+
+import numpy as np
+
+from calibkit.errors import CalibrationError
+from calibkit.fit.ocam_linear import linear_ocam
+from calibkit.fit.ocam_refine import OCamFit, refine_ocam
+from calibkit.models.ocam import OCam
+
+MIN_VIEWS = 3
+
+
+def fit_ocam(board: np.ndarray, pixels: np.ndarray, width: int, height: int, order: int = 4,
+             centre=None, loss: str = "huber") -> OCamFit:
+    """Calibrate an OCam model from ``pixels`` (V, M, 2) (u = column, v = row) of ``board`` points (M, 3), z = 0.
+
+    Needs no initial guess: the centre starts at the image centre (or ``centre`` = (u, v)), the polynomial and the
+    poses come from Scaramuzza's linear method; ``invpol`` is fitted over the observed field of view.
+    """
+    pixels = np.asarray(pixels, dtype=float)
+    board = np.asarray(board, dtype=float)
+    if pixels.ndim != 3 or pixels.shape[1:] != (len(board), 2):
+        raise CalibrationError(f"corners: expected shape (views, {len(board)}, 2), got {pixels.shape}")
+    if len(pixels) < MIN_VIEWS:
+        raise CalibrationError(f"corners: {len(pixels)} usable views found, at least {MIN_VIEWS} are needed")
+    if np.any(np.abs(board[:, 2]) > 1e-12):
+        raise CalibrationError("board: points must lie in the z = 0 plane")
+    u0, v0 = centre if centre is not None else ((width - 1) / 2, (height - 1) / 2)
+    sensor_views = [np.stack([view[:, 1] - v0, view[:, 0] - u0], axis=1) for view in pixels]
+    ss, rotations, translations = linear_ocam(board[:, :2], sensor_views, order)
+    start = OCam(ss=ss, invpol=(), xc=v0, yc=u0, c=1.0, d=0.0, e=0.0, width=width, height=height)
+    fit = refine_ocam(start, rotations, translations, board, pixels, order=order, loss=loss)
+    x, y = fit.camera._sensor_from_pixel(pixels[..., 0], pixels[..., 1])
+    fit.camera = fit.camera.with_fitted_invpol(rho_limit=1.05 * float(np.max(np.hypot(x, y))))
+    return fit
