@@ -39,17 +39,18 @@ def lens_220():
 
 
 def test_fit_reaches_the_noise_floor_without_a_guess(lens_220):
+    """15 views of an 8 x 6 board, 0.3 px noise per axis (the set-up of the spec's reference measurement)."""
     rng = np.random.default_rng(0)
-    points = board()
-    clean = observe(lens_220, points, 10, rng)
+    points = board(8, 6)
+    clean = observe(lens_220, points, 15, rng)
     sigma = 0.3
     fit = fit_ocam(points, clean + rng.normal(0, sigma, clean.shape), 1024, 768)
     dof = clean.size - (9 + 6 * len(clean))
     expected = sigma * np.sqrt(2 * dof / clean.size)  # training RMS at the noise floor
     assert abs(fit.rms_px / expected - 1) < 0.05, (fit.rms_px, expected)
-    assert abs(fit.camera.xc - lens_220.xc) < 1.5 and abs(fit.camera.yc - lens_220.yc) < 1.5
+    assert abs(fit.camera.xc - lens_220.xc) < 0.5 and abs(fit.camera.yc - lens_220.yc) < 0.5
     assert fit.camera.invpol, "an inverse polynomial is fitted for the written file"
-    assert fit.per_view_rms_px.shape == (10,) and np.all(np.isfinite(fit.parameter_std))
+    assert fit.per_view_rms_px.shape == (15,) and np.all(np.isfinite(fit.parameter_std))
     # Rays agree over the field of view the boards covered, up to a rotation about the optical axis: the
     # antisymmetric part of the stretch (d - e) trades exactly against rolling every board pose.
     rays = np.array([[np.sin(a) * np.cos(b), np.sin(a) * np.sin(b), np.cos(a)]
