@@ -1,0 +1,6 @@
+"""GA-HF fusion detector, its baselines and ablations in pure PyTorch.
+
+Frame conventions (stated once, in :mod:`fusion.geometry.grids`): the ego frame is x forward, y left, z up; Cartesian
+BEV tensors are ``[B, C, ny, nx]`` (rows = y, columns = x); polar BEV tensors are ``[B, C, Nrho, Nphi]`` (rows =
+radius, columns = azimuth, phi = atan2(y, x) in [-pi, pi)).
+"""

@@ -1,0 +1,312 @@
+"""``fusionkit``: command-line entry of the fusion package.
+
+* ``fusionkit params --config NAME --dataset D --size S`` (or ``--config FILE.yaml``): parameter count per part and,
+  as the last line, ``parameters: N``.
+* ``fusionkit train --config ... --data STORE --out RUN [--resume] [--max-steps N] [--device cpu|cuda]``: training
+  with checkpoints, loss curves (CSV, PNG) and periodic validation through the eval package; under ``torchrun``
+  every process trains a DistributedDataParallel replica.
+* ``fusionkit test --checkpoint CKPT --data STORE --split S --out results.json``: the nuScenes submission (global
+  frame) of a split.
+* ``fusionkit attention --checkpoint CKPT --data STORE --samples 50 --out PNG``: DA-WCM's spatial map averaged over
+  samples (the paper's Fig. 4).
+* ``fusionkit show --checkpoint CKPT --data STORE --sample TOKEN --out PNG``: fisheye views with projected boxes
+  beside the BEV (Fig. 5).
+"""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from calibkit.cli_support import ArgumentParser, UserError, atomic_write_text, run_cli
+
+from fusion.config import ConfigError, DetectorConfig, load_config_file
+from fusion.configs import DATASETS, SIZES, VARIANTS, build_config
+
+
+def main(argv=None) -> int:
+    return run_cli("fusionkit", _main, argv)
+
+
+def _parser() -> ArgumentParser:
+    parser = ArgumentParser(prog="fusionkit", description="GA-HF fusion detector and its baselines")
+    commands = parser.add_subparsers(dest="command", required=True)
+    params = commands.add_parser("params", help="print the parameter count of a config")
+    _add_config_arguments(params)
+
+    train = commands.add_parser("train", help="train a config on a store")
+    _add_config_arguments(train)
+    train.add_argument("--data", required=True, help="nuScenes-format store (dataroot)")
+    train.add_argument("--out", required=True, help="run folder (checkpoint.pt, losses.csv, losses.png)")
+    train.add_argument("--split", help="training split in splits.json (default DATASET_train)")
+    train.add_argument("--val-split", help="validation split (default DATASET_val when it exists)")
+    train.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
+    train.add_argument("--max-steps", type=int, help="schedule length in steps (default: --epochs over the split)")
+    train.add_argument("--epochs", type=int, default=20)
+    train.add_argument("--batch-size", type=int, default=2)
+    train.add_argument("--lr", type=float, default=1e-4)
+    train.add_argument("--weight-decay", type=float, default=0.01)
+    train.add_argument("--warmup-steps", type=int, default=500)
+    train.add_argument("--grad-clip", type=float, default=35.0)
+    train.add_argument("--checkpoint-every", type=int, default=500)
+    train.add_argument("--validate-every", type=int, default=0, help="steps between validations (0 = never)")
+    train.add_argument("--precise-bn", type=int, default=0, help="batches for re-estimating BN statistics at the end")
+    train.add_argument("--no-augment", action="store_true")
+    train.add_argument("--workers", type=int, default=0)
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
+
+    test = commands.add_parser("test", help="write the nuScenes submission of a split")
+    test.add_argument("--checkpoint", required=True)
+    test.add_argument("--data", required=True)
+    test.add_argument("--split", required=True)
+    test.add_argument("--out", required=True, help="results JSON")
+    test.add_argument("--batch-size", type=int, default=2)
+    test.add_argument("--workers", type=int, default=0)
+    test.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
+    test.add_argument("--evaluate", action="store_true", help="also print mAP / NDS from the eval package")
+
+    attention = commands.add_parser("attention", help="draw DA-WCM's mean spatial map M_s")
+    attention.add_argument("--checkpoint", required=True)
+    attention.add_argument("--data", required=True)
+    attention.add_argument("--split", help="split to draw samples from (default DATASET_val)")
+    attention.add_argument("--samples", type=int, default=50)
+    attention.add_argument("--out", required=True, help="PNG")
+    attention.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
+
+    show = commands.add_parser("show", help="draw one sample's fisheye views and BEV with boxes")
+    show.add_argument("--checkpoint", required=True)
+    show.add_argument("--data", required=True)
+    show.add_argument("--sample", required=True, help="sample token")
+    show.add_argument("--score", type=float, default=0.3, help="lowest score of a drawn prediction")
+    show.add_argument("--out", required=True, help="PNG")
+    show.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
+    return parser
+
+
+def _add_config_arguments(parser) -> None:
+    parser.add_argument("--config", required=True, help=f"one of {', '.join(VARIANTS)}, or a YAML config file")
+    parser.add_argument("--dataset", choices=sorted(DATASETS), help="dataset preset (named configs)")
+    parser.add_argument("--size", choices=list(SIZES), help="model size (named configs)")
+
+
+def resolve_config(args) -> DetectorConfig:
+    """The config named by ``--config/--dataset/--size`` or read from a config file."""
+    if args.config in VARIANTS:
+        if args.dataset is None or args.size is None:
+            raise UserError(f"--config {args.config} needs --dataset and --size")
+        config = build_config(args.config, args.dataset, args.size)
+    elif args.config.endswith((".yaml", ".yml")) or Path(args.config).exists():
+        if args.dataset is not None or args.size is not None:
+            raise UserError(f"{args.config}: --dataset/--size come from the config file, not the command line")
+        try:
+            config = load_config_file(args.config)
+        except ConfigError as error:
+            raise UserError(str(error)) from None
+    else:
+        raise UserError(f"--config: unknown config {args.config!r}; choose from {', '.join(VARIANTS)} or a YAML file")
+    weights = config.camera.weights if config.camera is not None else None
+    if weights is not None and not Path(weights).is_file():
+        raise UserError(f"{weights}: image backbone weights file not found (field camera.weights)")
+    return config
+
+
+def build_model(config: DetectorConfig, source: str | None = None):
+    """The detector of ``config``; construction errors become one-line user errors naming ``source``."""
+    from fusion.models.detector import Detector
+
+    try:
+        return Detector(config)
+    except (ValueError, RuntimeError) as error:
+        raise UserError(f"{source or 'config ' + config.name}: {error}") from None
+
+
+def _params(args) -> int:
+    from fusion.models.detector import count_parameters
+
+    config = resolve_config(args)
+    model = build_model(config, args.config)
+    print(f"config: {config.name}  dataset: {config.dataset}  size: {config.size}")
+    width = max(len(name) for name, _ in model.named_children())
+    for name, part in model.named_children():
+        count = count_parameters(part)
+        if count:
+            print(f"  {name:<{width}}  {count:>12,d}")
+    print(f"parameters: {count_parameters(model)}")
+    return 0
+
+
+def _store_dataset(root, split, config, augment=None, tokens=None):
+    from fusion.data.dataset import StoreDataset
+    from fusion.data.store import StoreError
+
+    try:
+        return StoreDataset(root, split, config, augment=augment, tokens=tokens)
+    except StoreError as error:
+        raise UserError(str(error)) from None
+
+
+def _distributed(device: str):
+    """Join the torchrun process group when there is one; returns the device of this process."""
+    import torch
+
+    if int(os.environ.get("WORLD_SIZE", "1")) <= 1:
+        return device
+    backend = "nccl" if device == "cuda" else "gloo"
+    torch.distributed.init_process_group(backend)
+    if device == "cuda":
+        local = int(os.environ.get("LOCAL_RANK", "0"))
+        torch.cuda.set_device(local)
+        return f"cuda:{local}"
+    return device
+
+
+def _train(args) -> int:
+    import torch
+
+    from fusion.data.dataset import Augmentation
+    from fusion.inference import evaluate_submission, predict_submission
+    from fusion.training.loop import TrainOptions, train
+
+    config = resolve_config(args)
+    build_model(config, args.config)  # reject a bad config before any data is read
+    if args.device == "cuda" and not torch.cuda.is_available():
+        raise UserError("--device cuda: no CUDA device is available")
+    split = args.split or f"{config.dataset}_train"
+    dataset = _store_dataset(args.data, split, config, None if args.no_augment else Augmentation())
+    validation = None
+    val_split = args.val_split or f"{config.dataset}_val"
+    try:
+        validation = _store_dataset(args.data, val_split, config) if args.validate_every else None
+    except UserError:
+        if args.val_split:
+            raise
+    device = _distributed(args.device)
+    steps = args.max_steps or args.epochs * max(1, len(dataset) // args.batch_size)
+    options = TrainOptions(total_steps=steps, batch_size=args.batch_size, lr=args.lr, weight_decay=args.weight_decay,
+                           warmup_steps=args.warmup_steps, grad_clip=args.grad_clip,
+                           checkpoint_every=args.checkpoint_every, validate_every=args.validate_every,
+                           seed=args.seed, workers=args.workers, device=device,
+                           precise_bn_batches=args.precise_bn)
+
+    def validate(model, step):
+        if torch.distributed.is_initialized() and torch.distributed.get_rank() != 0:
+            return {}
+        submission = predict_submission(model, validation, args.batch_size, device, progress=False)
+        result = evaluate_submission(submission, args.data, val_split, config.dataset)
+        return {"mAP": result.mean_ap, "NDS": result.nd_score, **result.nds_variants}
+
+    try:
+        result = train(config, dataset, args.out, options, resume=args.resume,
+                       validate=validate if validation is not None else None)
+    finally:
+        if torch.distributed.is_initialized():
+            torch.distributed.destroy_process_group()
+    last = result["history"][-1] if result["history"] else {}
+    print(f"step {result['step']}/{steps}  loss {last.get('loss/total', float('nan')):.4f}  -> {args.out}")
+    return 0
+
+
+def load_trained_model(path: str, device: str = "cpu"):
+    """Detector and config from a ``fusionkit train`` checkpoint (``weights_only=True``)."""
+    from fusion.config import config_from_dict
+    from fusion.training.checkpoint import load_checkpoint
+
+    try:
+        state = load_checkpoint(path, map_location=device)
+    except FileNotFoundError:
+        raise UserError(f"{path}: checkpoint not found") from None
+    except Exception as error:  # torch reports corrupt or foreign files with several exception types
+        raise UserError(f"{path}: not a readable checkpoint ({type(error).__name__})") from None
+    if not isinstance(state, dict) or "config" not in state or "model" not in state:
+        raise UserError(f"{path}: not a fusionkit checkpoint (fields 'config' and 'model' missing)")
+    config = config_from_dict(state["config"])
+    if config.camera is not None and config.camera.weights is not None:  # the trained weights replace them
+        import dataclasses
+
+        config = dataclasses.replace(config, camera=dataclasses.replace(config.camera, weights=None))
+    model = build_model(config).to(device)
+    model.load_state_dict(state["model"])
+    return model.eval(), config
+
+
+def _test(args) -> int:
+    import torch
+
+    from fusion.inference import evaluate_submission, predict_submission
+
+    if args.device == "cuda" and not torch.cuda.is_available():
+        raise UserError("--device cuda: no CUDA device is available")
+    model, config = load_trained_model(args.checkpoint, args.device)
+    dataset = _store_dataset(args.data, args.split, config)
+    submission = predict_submission(model, dataset, args.batch_size, args.device, args.workers)
+    atomic_write_text(args.out, json.dumps(submission))
+    count = sum(len(boxes) for boxes in submission["results"].values())
+    print(f"{len(submission['results'])} samples, {count} boxes -> {args.out}")
+    if args.evaluate:
+        result = evaluate_submission(submission, args.data, args.split, config.dataset)
+        print(f"mAP {result.mean_ap:.4f}  NDS {result.nd_score:.4f}")
+    return 0
+
+
+def _attention(args) -> int:
+    import numpy as np
+    import torch
+
+    from fusion.batch import collate
+    from fusion.visualize import attention_figure
+
+    model, config = load_trained_model(args.checkpoint, args.device)
+    if config.fusion != "da_wcm":
+        raise UserError(f"{args.checkpoint}: config {config.name} has no DA-WCM (fusion {config.fusion!r})")
+    if args.samples < 1:
+        raise UserError("--samples: must be at least 1")
+    dataset = _store_dataset(args.data, args.split or f"{config.dataset}_val", config)
+    count = min(args.samples, len(dataset))
+    total = None
+    with torch.no_grad():
+        for index in range(count):
+            model.predict(collate([dataset.load(index, 0)]).to(args.device))
+            spatial = model.spatial_attention()[0, 0].double().cpu().numpy()
+            total = spatial if total is None else total + spatial
+    attention_figure(total / count, model.grid, f"{config.name}: mean $M_s$ over {count} samples", args.out)
+    print(f"mean M_s over {count} samples: min {np.min(total / count):.3f} max {np.max(total / count):.3f} "
+          f"-> {args.out}")
+    return 0
+
+
+def _show(args) -> int:
+    import cv2
+
+    from fusion.batch import collate
+    from fusion.data.store import calibkit_camera
+    from fusion.visualize import scene_figure
+
+    model, config = load_trained_model(args.checkpoint, args.device)
+    dataset = _store_dataset(args.data, None, config, tokens=[args.sample])
+    sample = dataset.load(0, 0)
+    prediction = model.predict(collate([sample]).to(args.device))[0]
+    keep = prediction["scores"] >= args.score
+    frame = dataset.index.frame(args.sample)
+    views = []
+    for record in frame.cameras[: config.camera.num_cameras if config.camera else 2]:
+        image = cv2.imread(str(record.filename), cv2.IMREAD_COLOR)
+        if image is None:
+            raise UserError(f"{record.filename}: image missing or unreadable")
+        views.append((record.channel, cv2.cvtColor(image, cv2.COLOR_BGR2RGB),
+                      calibkit_camera(record.camera_model, record.channel), record.cam_to_ego))
+    scene_figure(views, sample.points.numpy(), model.grid, sample.boxes.numpy(),
+                 prediction["boxes"][keep].cpu().numpy(), f"{config.name}: {args.sample}", args.out)
+    print(f"{int(keep.sum())} predictions, {len(sample.boxes)} ground-truth boxes -> {args.out}")
+    return 0
+
+
+def _main(argv) -> int:
+    from fusion.data.store import StoreError
+
+    args = _parser().parse_args(argv)
+    commands = {"params": _params, "train": _train, "test": _test, "attention": _attention, "show": _show}
+    try:
+        return commands[args.command](args)
+    except StoreError as error:  # found while reading frames, after the store itself opened fine
+        raise UserError(str(error)) from None

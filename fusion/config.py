@@ -1,0 +1,188 @@
+"""Typed detector configuration (frozen dataclasses) and loading of YAML config files over a named preset."""
+from __future__ import annotations
+
+import dataclasses
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from fusion.geometry.grids import CartesianGrid, PolarGrid
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """Camera stream. ``input_size`` is ``(w, h)`` of the network input; ``grid`` is ``polar`` or ``cartesian``;
+    ``ray_model`` is ``true`` (the camera's own model, range depth) or ``pinhole`` (its pinhole approximation,
+    z-depth); ``decode_in_polar`` runs the BEV decoder on the polar grid and warps its output (camera-only)."""
+
+    input_size: tuple[int, int]
+    num_cameras: int = 2
+    backbone_width: int = 64
+    fpn_channels: int = 256
+    bev_channels: int = 80
+    depth_bins: tuple[float, float, float] = (1.0, 52.0, 0.5)
+    grid: str = "polar"
+    polar_rings: int = 64
+    polar_rho_max: float = 51.2
+    polar_sectors: int = 256
+    ray_model: str = "true"
+    decode_in_polar: bool = False
+    mean_pool: bool = False
+    weights: str | None = None
+
+    def polar_grid(self, bev: "BEVConfig") -> PolarGrid:
+        return PolarGrid(0.0, self.polar_rho_max, self.polar_rings, self.polar_sectors, bev.z0, bev.z1)
+
+
+@dataclass(frozen=True)
+class LidarConfig:
+    """LiDAR stream: ``pillars`` (pure PyTorch, CPU default) or ``sparse_voxel`` (SECOND sparse encoder)."""
+
+    encoder: str = "pillars"
+    point_features: int = 4
+    pillar_channels: tuple[int, ...] = (64,)
+    voxel_z: float = 0.2
+    stages: tuple[tuple[int, ...], ...] = ((16, 16, 32), (32, 32, 64), (64, 64, 128), (128, 128))
+    max_voxels: int | None = None
+
+
+@dataclass(frozen=True)
+class BEVConfig:
+    """Cartesian BEV grid: square ``[-half_range, half_range)`` in x and y, ``cell`` metres, z slab."""
+
+    half_range: float = 51.2
+    cell: float = 0.8
+    z0: float = -5.0
+    z1: float = 3.0
+
+    def grid(self) -> CartesianGrid:
+        r = self.half_range
+        return CartesianGrid(-r, r, -r, r, self.cell, self.cell, self.z0, self.z1)
+
+
+@dataclass(frozen=True)
+class DecoderConfig:
+    channels: tuple[int, ...] = (128, 256)
+    layers: tuple[int, ...] = (5, 5)
+    strides: tuple[int, ...] = (1, 2)
+    fpn_channels: tuple[int, ...] = (256, 256)
+    upsample: tuple[int, ...] = (1, 2)
+
+
+@dataclass(frozen=True)
+class HeadConfig:
+    """``center`` (CenterPoint) or ``transfusion``; ``tasks`` groups class names (CenterPoint only)."""
+
+    kind: str = "center"
+    tasks: tuple[tuple[str, ...], ...] = ()
+    nms_radius: tuple[float, ...] = ()
+    shared_channels: int = 64
+    num_proposals: int = 200
+    hidden: int = 128
+    attention_heads: int = 8
+    ffn: int = 256
+    score_threshold: float = 0.1
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    name: str
+    dataset: str
+    size: str
+    class_names: tuple[str, ...]
+    with_velocity: bool
+    bev: BEVConfig
+    head: HeadConfig
+    decoder: DecoderConfig = field(default_factory=DecoderConfig)
+    camera: CameraConfig | None = None
+    lidar: LidarConfig | None = None
+    fusion: str | None = None
+    fused_channels: int = 256
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+class ConfigError(ValueError):
+    """A config file or field is wrong; the message names both."""
+
+
+def apply_overrides(config, overrides: dict, source: str, prefix: str = ""):
+    """``config`` with the fields in ``overrides`` (nested dicts for nested configs) replaced, types checked."""
+    if not isinstance(overrides, dict):
+        raise ConfigError(f"{source}: field {prefix or 'top level'} must be a mapping")
+    hints = typing.get_type_hints(type(config))
+    changes = {}
+    for key, value in overrides.items():
+        name = f"{prefix}{key}"
+        if key not in hints:
+            raise ConfigError(f"{source}: unknown field {name!r}")
+        current = getattr(config, key)
+        if dataclasses.is_dataclass(current):
+            changes[key] = apply_overrides(current, value, source, name + ".")
+        elif value is None or current is None and isinstance(value, dict):
+            raise ConfigError(f"{source}: field {name!r} cannot be set this way")
+        else:
+            changes[key] = _coerce(value, current, f"{source}: field {name!r}")
+    return dataclasses.replace(config, **changes)
+
+
+def _coerce(value, current, where: str):
+    if isinstance(current, bool) or isinstance(value, bool):
+        if not isinstance(value, bool) or not isinstance(current, (bool, type(None))):
+            raise ConfigError(f"{where} must be {type(current).__name__}, got {value!r}")
+        return value
+    if isinstance(current, tuple):
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where} must be a list, got {value!r}")
+        return tuple(tuple(v) if isinstance(v, list) else v for v in value)
+    if isinstance(current, (int, float)) and not isinstance(value, (int, float)):
+        raise ConfigError(f"{where} must be a number, got {value!r}")
+    if isinstance(current, int) and not isinstance(current, bool) and isinstance(value, float):
+        if not value.is_integer():
+            raise ConfigError(f"{where} must be an integer, got {value!r}")
+        return int(value)
+    if isinstance(current, str) and not isinstance(value, str):
+        raise ConfigError(f"{where} must be a string, got {value!r}")
+    return type(current)(value) if current is not None else value
+
+
+def load_config_file(path: str | Path) -> DetectorConfig:
+    """Read a YAML file ``{config: NAME, dataset: D, size: S, <field>: <override>...}``."""
+    from fusion.configs import build_config
+
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as error:
+        raise ConfigError(f"{path}: cannot read ({error.strerror})") from None
+    except yaml.YAMLError as error:
+        raise ConfigError(f"{path}: not valid YAML ({str(error).splitlines()[0]})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping at the top level")
+    missing = [key for key in ("config", "dataset", "size") if key not in data]
+    if missing:
+        raise ConfigError(f"{path}: missing field {missing[0]!r}")
+    try:
+        base = build_config(data.pop("config"), data.pop("dataset"), data.pop("size"))
+    except ValueError as error:
+        raise ConfigError(f"{path}: {error}") from None
+    return apply_overrides(base, data, str(path))
+
+
+def config_from_dict(data: dict) -> DetectorConfig:
+    """Inverse of :meth:`DetectorConfig.to_dict` (as stored in checkpoints)."""
+    nested = {"bev": BEVConfig, "head": HeadConfig, "decoder": DecoderConfig, "camera": CameraConfig,
+              "lidar": LidarConfig}
+    values = {}
+    for key, value in data.items():
+        if key in nested and value is not None:
+            value = nested[key](**{k: _tuples(v) for k, v in value.items()})
+        values[key] = _tuples(value)
+    return DetectorConfig(**values)
+
+
+def _tuples(value):
+    return tuple(_tuples(v) for v in value) if isinstance(value, (list, tuple)) else value

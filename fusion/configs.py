@@ -1,0 +1,113 @@
+"""Named detector configs: the variants of the paper's tables x datasets x sizes.
+
+``build_config(name, dataset, size)``; ``size`` is ``tiny`` (unit tests), ``small`` (CPU demo) or ``full`` (paper
+scale: ResNet-50, SECOND sparse voxel encoder, SECOND + FPN [256, 256], paper crops, CenterPoint's nuScenes-style
+task groups). The CPU sizes group the classes into two CenterPoint tasks (large / small objects): the per-task
+sub-heads are full-resolution 3x3 convolutions and dominated the step time with six tasks.
+"""
+from __future__ import annotations
+
+import math
+
+from fusion.config import BEVConfig, CameraConfig, DecoderConfig, DetectorConfig, HeadConfig, LidarConfig
+
+DATASETS = {
+    "kitti360": {
+        "classes": ("car", "truck", "trailer", "bus", "bicycle", "motorcycle", "pedestrian", "pole", "object",
+                    "traffic_sign"),
+        "tasks": (("car",), ("truck", "trailer"), ("bus",), ("bicycle", "motorcycle"), ("pedestrian",),
+                  ("pole", "object", "traffic_sign")),
+        "nms_radius": (4.0, 12.0, 10.0, 0.85, 0.175, 0.175),
+        "cpu_tasks": (("car", "truck", "trailer", "bus"),
+                      ("bicycle", "motorcycle", "pedestrian", "pole", "object", "traffic_sign")),
+        "cpu_nms_radius": (4.0, 0.175),
+        "velocity": True, "crop": (704, 256), "half_range": 51.2, "cell": 0.8, "depth": (1.0, 52.0, 0.5),
+    },
+    "dur360bev": {
+        "classes": ("car", "cyclist", "pedestrian"),
+        "tasks": (("car",), ("cyclist", "pedestrian")),
+        "nms_radius": (4.0, 0.85),
+        "cpu_tasks": (("car",), ("cyclist", "pedestrian")),
+        "cpu_nms_radius": (4.0, 0.85),
+        "velocity": False, "crop": (640, 320), "half_range": 51.2, "cell": 0.8, "depth": (1.0, 52.0, 0.5),
+    },
+    "fisheye3dod": {
+        "classes": ("Car", "Van", "Truck", "Bus", "Pedestrian", "Cyclist"),
+        "tasks": (("Car", "Van"), ("Truck", "Bus"), ("Pedestrian", "Cyclist")),
+        "nms_radius": (4.0, 12.0, 0.85),
+        "cpu_tasks": (("Car", "Van", "Truck", "Bus"), ("Pedestrian", "Cyclist")),
+        "cpu_nms_radius": (4.0, 0.85),
+        "velocity": False, "crop": (800, 384), "half_range": 48.0, "cell": 0.75, "depth": (0.5, 48.5, 0.5),
+    },
+}
+
+SIZES = {
+    # scale: image side and BEV range relative to full; the rest are absolute widths
+    "tiny": {"scale": 4, "range_scale": 4, "width": 8, "fpn": 32, "cam_bev": 16, "depth_step": 1.5, "sectors": 32,
+             "pillars": (16,), "fused": 32, "decoder": DecoderConfig((16, 32), (1, 1), (1, 2), (32, 32), (1, 2)),
+             "shared": 16, "proposals": 50, "hidden": 32, "heads": 4, "ffn": 64},
+    "small": {"scale": 2, "range_scale": 2, "width": 16, "fpn": 64, "cam_bev": 32, "depth_step": 1.0, "sectors": 64,
+              "pillars": (32,), "fused": 64, "decoder": DecoderConfig((32, 64), (2, 2), (1, 2), (64, 64), (1, 2)),
+              "shared": 32, "proposals": 100, "hidden": 64, "heads": 4, "ffn": 128},
+    "full": {"scale": 1, "range_scale": 1, "width": 64, "fpn": 256, "cam_bev": 80, "depth_step": None, "sectors": 256,
+             "pillars": None, "fused": 256, "decoder": DecoderConfig(), "shared": 64, "proposals": 200,
+             "hidden": 128, "heads": 8, "ffn": 256},
+}
+
+# name: (camera grid, ray model, LiDAR, fusion, head, decode in polar)
+VARIANTS = {
+    "ga_hf_c": ("polar", "true", True, "da_wcm", "center", False),
+    "ga_hf_t": ("polar", "true", True, "da_wcm", "transfusion", False),
+    "bevdet": ("cartesian", "pinhole", False, None, "center", False),
+    "da_bevdet": ("cartesian", "true", False, None, "center", False),
+    "dap_bevdet": ("polar", "true", False, None, "center", True),
+    "centerpoint": (None, None, True, None, "center", False),
+    "transfusion_l": (None, None, True, None, "transfusion", False),
+    "bevfusion": ("cartesian", "true", True, "concat", "center", False),
+    "ga_hf_concat": ("polar", "true", True, "concat", "center", False),
+    "ga_hf_se": ("polar", "true", True, "se", "center", False),
+    "ga_hf_gated": ("polar", "true", True, "gated", "center", False),
+    "ga_hf_crossattn": ("polar", "true", True, "cross_attention", "center", False),
+}
+
+
+def _input_size(crop: tuple[int, int], scale: int) -> tuple[int, int]:
+    """Crop scaled down by ``scale``, rounded down to the feature stride 16."""
+    return tuple(max(16, (side // scale) // 16 * 16) for side in crop)
+
+
+def build_config(name: str, dataset: str, size: str) -> DetectorConfig:
+    """The named detector for ``dataset`` at ``size``."""
+    if name not in VARIANTS:
+        raise ValueError(f"unknown config {name!r}; choose from {', '.join(VARIANTS)}")
+    if dataset not in DATASETS:
+        raise ValueError(f"unknown dataset {dataset!r}; choose from {', '.join(DATASETS)}")
+    if size not in SIZES:
+        raise ValueError(f"unknown size {size!r}; choose from {', '.join(SIZES)}")
+    grid_kind, ray_model, with_lidar, fusion, head_kind, decode_in_polar = VARIANTS[name]
+    data, preset = DATASETS[dataset], SIZES[size]
+    bev = BEVConfig(data["half_range"] / preset["range_scale"], data["cell"])
+
+    camera = None
+    if grid_kind is not None:
+        start, stop, step = data["depth"]
+        if preset["depth_step"] is not None:
+            step = preset["depth_step"]
+            stop = start + step * math.ceil(bev.half_range * math.sqrt(2) / step)
+        rings, rho_max = 64, 64 * data["cell"]
+        if size != "full":  # rings that reach the grid corners, an even number for the stride-2 polar decoder
+            rings = 2 * math.ceil(bev.half_range * math.sqrt(2) / data["cell"] / 2)
+            rho_max = rings * data["cell"]
+        camera = CameraConfig(_input_size(data["crop"], preset["scale"]), 2, preset["width"], preset["fpn"],
+                              preset["cam_bev"], (start, stop, step), grid_kind, rings, rho_max, preset["sectors"],
+                              ray_model, decode_in_polar)
+    lidar = None
+    if with_lidar:
+        lidar = LidarConfig("sparse_voxel") if size == "full" else LidarConfig("pillars",
+                                                                              pillar_channels=preset["pillars"])
+    tasks, radii = (data["tasks"], data["nms_radius"]) if size == "full" else (data["cpu_tasks"], data["cpu_nms_radius"])
+    head = HeadConfig(head_kind, tasks, radii, preset["shared"], preset["proposals"],
+                      preset["hidden"], preset["heads"], preset["ffn"], 0.1 if head_kind == "center" else 0.0)
+    return DetectorConfig(name, dataset, size, data["classes"], data["velocity"], bev, head, preset["decoder"],
+                          camera, lidar, fusion, preset["fused"])
+

@@ -1,0 +1,1 @@
+"""Reading the nuScenes-format store into :class:`fusion.batch.Sample` frames."""

@@ -1,0 +1,168 @@
+"""Index of a nuScenes-format store (datasets.md §5): samples of a custom split and their sensor records.
+
+Only the JSON tables are read (no devkit). Camera records carry the project's ``camera_model`` (C3), in calibkit's
+dictionary form ``{model, width, height, parameters}`` or the flat ``{type, width, height, <parameters>}``.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from fusion.data.poses import transform_matrix
+
+TABLES = ("attribute", "calibrated_sensor", "category", "ego_pose", "instance", "log", "map", "sample",
+          "sample_annotation", "sample_data", "scene", "sensor", "visibility")
+PREDEFINED_SPLITS = ("train", "val", "test", "mini_train", "mini_val", "train_detect", "train_track")
+MAX_VELOCITY_GAP_S = 1.5
+
+
+class StoreError(ValueError):
+    """The store is missing a file or field; the message names both."""
+
+
+@dataclass(frozen=True)
+class CameraRecord:
+    channel: str
+    filename: Path
+    camera_model: dict
+    cam_to_ego: np.ndarray
+    width: int
+    height: int
+
+
+@dataclass(frozen=True)
+class FrameRecord:
+    """One sample: LiDAR file and transforms, cameras, global annotations with their global velocities."""
+
+    token: str
+    lidar_file: Path
+    lidar_to_ego: np.ndarray
+    ego_to_global: np.ndarray
+    cameras: tuple[CameraRecord, ...]
+    annotations: tuple[dict, ...]
+    categories: tuple[str, ...]
+    velocities: np.ndarray
+
+
+def table_folder(root: Path) -> Path:
+    """The version folder holding the tables (``root`` itself or its only sub-folder with ``sample.json``)."""
+    if (root / "sample.json").is_file():
+        return root
+    candidates = sorted(p for p in root.glob("*/sample.json"))
+    if len(candidates) != 1:
+        raise StoreError(f"{root}: expected one version folder with sample.json, found {len(candidates)}")
+    return candidates[0].parent
+
+
+class StoreIndex:
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+        if not self.root.is_dir():
+            raise StoreError(f"{self.root}: store directory not found")
+        self.folder = table_folder(self.root)
+        self.dataroot = self.folder.parent
+        tables = {name: self._table(name) for name in TABLES}
+        self.samples = {s["token"]: s for s in tables["sample"]}
+        self.scenes = {s["token"]: s for s in tables["scene"]}
+        self.poses = {p["token"]: p for p in tables["ego_pose"]}
+        self.calibrated = {c["token"]: c for c in tables["calibrated_sensor"]}
+        self.sensors = {s["token"]: s for s in tables["sensor"]}
+        categories = {c["token"]: c["name"] for c in tables["category"]}
+        self.instance_category = {i["token"]: categories[i["category_token"]] for i in tables["instance"]}
+        self.annotations = {a["token"]: a for a in tables["sample_annotation"]}
+        self.key_frames: dict[str, dict[str, dict]] = {}
+        for record in tables["sample_data"]:
+            if record.get("is_key_frame"):
+                sensor = self.sensors[self.calibrated[record["calibrated_sensor_token"]]["sensor_token"]]
+                self.key_frames.setdefault(record["sample_token"], {})[sensor["channel"]] = record
+        self.sample_annotations: dict[str, list[dict]] = {}
+        for annotation in tables["sample_annotation"]:
+            self.sample_annotations.setdefault(annotation["sample_token"], []).append(annotation)
+
+    def _table(self, name: str) -> list[dict]:
+        path = self.folder / f"{name}.json"
+        try:
+            return json.loads(path.read_text())
+        except OSError:
+            raise StoreError(f"{path}: table missing") from None
+        except json.JSONDecodeError as error:
+            raise StoreError(f"{path}: not valid JSON (line {error.lineno})") from None
+
+    def split(self, name: str) -> list[str]:
+        """Sample tokens of a custom split (``splits.json``), scene by scene in chain order."""
+        path = self.folder / "splits.json"
+        if name in PREDEFINED_SPLITS:
+            raise StoreError(f"{path}: split {name!r} is a predefined nuScenes name; use a custom one (datasets.md C4)")
+        try:
+            splits = json.loads(path.read_text())
+        except OSError:
+            raise StoreError(f"{path}: splits file missing") from None
+        if not isinstance(splits, dict) or not isinstance(splits.get(name), list):
+            raise StoreError(f"{path}: field {name!r}: missing or not a list of scene names")
+        by_name = {scene["name"]: scene for scene in self.scenes.values()}
+        tokens = []
+        for scene_name in splits[name]:
+            if scene_name not in by_name:
+                raise StoreError(f"{path}: field {name!r}: unknown scene {scene_name!r}")
+            token = by_name[scene_name]["first_sample_token"]
+            while token:
+                tokens.append(token)
+                token = self.samples[token]["next"]
+        return tokens
+
+    def frame(self, token: str) -> FrameRecord:
+        records = self.key_frames.get(token, {})
+        if "LIDAR_TOP" not in records:
+            raise StoreError(f"{self.folder}: sample {token!r} has no key-frame LIDAR_TOP sample_data")
+        lidar = records["LIDAR_TOP"]
+        cameras = []
+        for channel in sorted(records):
+            record = records[channel]
+            calibration = self.calibrated[record["calibrated_sensor_token"]]
+            if self.sensors[calibration["sensor_token"]]["modality"] != "camera":
+                continue
+            if "camera_model" not in calibration:
+                raise StoreError(f"{self.folder / 'calibrated_sensor.json'}: record {calibration['token']!r}: "
+                                 "field 'camera_model' missing")
+            cameras.append(CameraRecord(channel, self.dataroot / record["filename"], calibration["camera_model"],
+                                        transform_matrix(calibration["translation"], calibration["rotation"]),
+                                        int(record["width"]), int(record["height"])))
+        lidar_calibration = self.calibrated[lidar["calibrated_sensor_token"]]
+        pose = self.poses[lidar["ego_pose_token"]]
+        annotations = tuple(self.sample_annotations.get(token, []))
+        return FrameRecord(token, self.dataroot / lidar["filename"],
+                           transform_matrix(lidar_calibration["translation"], lidar_calibration["rotation"]),
+                           transform_matrix(pose["translation"], pose["rotation"]), tuple(cameras), annotations,
+                           tuple(self.instance_category[a["instance_token"]] for a in annotations),
+                           np.array([self.velocity(a) for a in annotations]).reshape(-1, 2))
+
+    def velocity(self, annotation: dict) -> list[float]:
+        """Global xy velocity from the neighbouring annotations of the instance (the devkit's ``box_velocity``)."""
+        previous = self.annotations.get(annotation["prev"]) if annotation["prev"] else None
+        following = self.annotations.get(annotation["next"]) if annotation["next"] else None
+        first, last = previous or annotation, following or annotation
+        if first is last:
+            return [float("nan")] * 2
+        gap = 1e-6 * (self.samples[last["sample_token"]]["timestamp"] - self.samples[first["sample_token"]]["timestamp"])
+        limit = MAX_VELOCITY_GAP_S * (2 if previous and following else 1)
+        if gap <= 0 or gap > limit:
+            return [float("nan")] * 2
+        difference = np.array(last["translation"]) - np.array(first["translation"])
+        return (difference[:2] / gap).tolist()
+
+
+def calibkit_camera(camera_model: dict, where: str):
+    """A calibkit camera from a ``camera_model`` record in either accepted form."""
+    import calibkit
+
+    document = camera_model
+    if "model" not in document and "type" in document:
+        document = {"model": document["type"], "width": document.get("width"), "height": document.get("height"),
+                    "parameters": {k: v for k, v in document.items() if k not in ("type", "width", "height")}}
+    try:
+        return calibkit.camera_from_dict(document)
+    except calibkit.CalibrationError as error:
+        raise StoreError(f"{where}: field 'camera_model': {error}") from None

@@ -1,0 +1,1 @@
+"""BEV grids, camera ray tables and frustum geometry."""

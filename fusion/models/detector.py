@@ -1,0 +1,137 @@
+"""The configurable detector: GA-HF and every baseline of the paper's tables, built from the same parts.
+
+Data flow (optional streams by config)::
+
+    images -> ImageBackbone -> LiftSplat (polar | Cartesian) [-> PolarToCartesian]  -> camera BEV
+    points -> PillarEncoder | SparseVoxelEncoder                                     -> LiDAR BEV
+    camera BEV, LiDAR BEV -> CameraLidarFuser (concat | se | gated | cross_attention | da_wcm)
+    -> SECOND + SECONDFPN -> CenterHead | TransFusionHead
+
+In training mode ``forward(batch)`` returns a dict of losses (plus ``"total"``); in eval mode it returns per
+sample ``{"boxes": [K, 9], "scores": [K], "labels": [K]}`` in the ego frame.
+"""
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from fusion.batch import Batch
+from fusion.config import DetectorConfig
+from fusion.models.bev_backbone import SECOND, SECONDFPN
+from fusion.models.fusers import CameraLidarFuser
+from fusion.models.heads.center_head import CenterHead
+from fusion.models.heads.transfusion_head import TransFusionHead
+from fusion.models.image_backbone import ImageBackbone
+from fusion.models.lidar.pillars import PillarEncoder
+from fusion.models.lidar.sparse_voxel import SparseVoxelEncoder
+from fusion.models.view_transform import LiftSplat
+from fusion.models.warp import PolarToCartesian
+
+
+class Detector(nn.Module):
+    def __init__(self, config: DetectorConfig):
+        super().__init__()
+        self.config = config
+        grid = config.bev.grid()
+        self.grid = grid
+        camera_channels = lidar_channels = 0
+        self.image_backbone = self.view_transform = self.warp = None
+        if config.camera is not None:
+            cam = config.camera
+            self.image_backbone = ImageBackbone(cam.backbone_width, cam.fpn_channels, cam.weights)
+            polar = cam.polar_grid(config.bev) if cam.grid == "polar" else None
+            depth_kind = "z" if cam.ray_model == "pinhole" else "range"
+            self.view_transform = LiftSplat(cam.fpn_channels, cam.bev_channels, polar or grid, cam.depth_bins,
+                                            depth_kind, cam.mean_pool)
+            if polar is not None:
+                self.warp = PolarToCartesian(polar, grid)
+            camera_channels = cam.bev_channels
+        self.lidar_encoder = None
+        if config.lidar is not None:
+            lidar = config.lidar
+            if lidar.encoder == "pillars":
+                self.lidar_encoder = PillarEncoder(lidar.point_features, lidar.pillar_channels, grid)
+            elif lidar.encoder == "sparse_voxel":
+                self.lidar_encoder = SparseVoxelEncoder(lidar.point_features, grid, lidar.voxel_z, lidar.stages,
+                                                        lidar.max_voxels)
+            else:
+                raise ValueError(f"field 'lidar.encoder': unknown LiDAR encoder {lidar.encoder!r} (pillars, sparse_voxel)")
+            lidar_channels = self.lidar_encoder.out_channels
+        if not camera_channels and not lidar_channels:
+            raise ValueError(f"config {config.name!r} has neither a camera nor a LiDAR stream")
+        self.fuser = None
+        if camera_channels and lidar_channels:
+            self.fuser = CameraLidarFuser(config.fusion or "concat", camera_channels, lidar_channels,
+                                          config.fused_channels)
+            bev_channels = config.fused_channels
+        else:
+            bev_channels = camera_channels or lidar_channels
+        dec = config.decoder
+        self.decoder = SECOND(bev_channels, dec.channels, dec.layers, dec.strides)
+        self.neck = SECONDFPN(dec.channels, dec.fpn_channels, dec.upsample)
+        # azimuth columns wrapped around each side of a polar decoder: its receptive field, rounded up to the strides
+        depth = sum((count + 1) * stride for count, stride in zip(dec.layers, dec.strides))
+        step = max(dec.strides) * max(dec.upsample)
+        self.azimuth_pad = step * -(-depth // step)
+        head = config.head
+        if head.kind == "center":
+            self.head = CenterHead(self.neck.out_channels, config.class_names, head.tasks, grid, config.with_velocity,
+                                   head.shared_channels, nms_radius=head.nms_radius,
+                                   score_threshold=head.score_threshold)
+        elif head.kind == "transfusion":
+            self.head = TransFusionHead(self.neck.out_channels, config.class_names, grid, config.with_velocity,
+                                        head.num_proposals, head.hidden, head.attention_heads, head.ffn,
+                                        score_threshold=head.score_threshold)
+        else:
+            raise ValueError(f"field 'head.kind': unknown head {head.kind!r} (center, transfusion)")
+
+    @property
+    def decodes_in_polar(self) -> bool:
+        return self.config.camera is not None and self.config.camera.decode_in_polar and self.warp is not None \
+            and self.lidar_encoder is None
+
+    def camera_bev(self, batch: Batch) -> torch.Tensor:
+        """Camera BEV ``[B, C, *grid]`` on the view transform's grid (polar or Cartesian)."""
+        features = self.image_backbone(batch.images)
+        # geometry stays in float32 (the splat index is computed in float64) whatever the autocast dtype
+        return self.view_transform(features, batch.rays.float(), batch.ray_valid, batch.cam_to_ego.float())
+
+    def bev_features(self, batch: Batch) -> torch.Tensor:
+        """Decoded Cartesian BEV ``[B, C, ny, nx]`` for the head."""
+        camera = lidar = None
+        if self.image_backbone is not None:
+            camera = self.camera_bev(batch)
+            if self.warp is not None and not self.decodes_in_polar:
+                camera = self.warp(camera)
+        if self.lidar_encoder is not None:
+            lidar = self.lidar_encoder(batch.points, batch.point_batch, batch.batch_size)
+        if camera is not None and lidar is not None:
+            x = self.fuser(camera, lidar)
+        else:
+            x = camera if camera is not None else lidar
+        if not self.decodes_in_polar:
+            return self.neck(self.decoder(x))
+        pad = self.azimuth_pad  # convolutions see across the +-pi seam: circular padding in azimuth
+        x = torch.cat([x[..., -pad:], x, x[..., :pad]], dim=-1)
+        return self.warp(self.neck(self.decoder(x))[..., pad:-pad])
+
+    def spatial_attention(self) -> torch.Tensor | None:
+        """DA-WCM's last spatial map ``M_s`` ``[B, 1, ny, nx]``, or None for models without it."""
+        correction = getattr(self.fuser, "correction", None)
+        return getattr(correction, "spatial_map", None)
+
+    def loss(self, batch: Batch) -> dict[str, torch.Tensor]:
+        losses = self.head.loss(self.head(self.bev_features(batch)), batch.boxes, batch.labels)
+        losses["total"] = sum(losses.values())
+        return losses
+
+    @torch.no_grad()
+    def predict(self, batch: Batch) -> list[dict[str, torch.Tensor]]:
+        return self.head.decode(self.head(self.bev_features(batch)))
+
+    def forward(self, batch: Batch):
+        return self.loss(batch) if self.training else self.predict(batch)
+
+
+def count_parameters(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())

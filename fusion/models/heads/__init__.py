@@ -1,0 +1,1 @@
+"""Detection heads over the decoded BEV map."""

@@ -1,0 +1,1 @@
+"""LiDAR encoders producing a Cartesian BEV map ``[B, C, ny, nx]``."""

@@ -1,0 +1,1 @@
+"""Pure-PyTorch replacements for the custom CUDA operators of BEV detectors (splat, voxelise, NMS, sparse conv)."""

@@ -1,0 +1,1 @@
+"""Training: learning-rate schedule, checkpoints with exact resume, the training loop and its loss curves."""

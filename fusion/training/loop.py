@@ -1,0 +1,197 @@
+"""The training loop: AdamW, warm-up + cosine, gradient clipping, AMP on CUDA, checkpoints with exact resume.
+
+Data order is a function of the step alone: epoch ``e`` visits ``randperm(len(dataset))`` drawn from a generator
+seeded with ``seed + e``, in consecutive batches (last partial batch dropped), and every sample gets its own
+augmentation seed. Resuming from a checkpoint therefore replays exactly the batches an uninterrupted run would see.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from torch.utils.data import DataLoader, Dataset, Sampler
+from tqdm import tqdm
+
+from fusion.batch import collate
+from fusion.config import DetectorConfig
+from fusion.models.detector import Detector
+from fusion.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from fusion.training.curves import write_csv, write_png
+from fusion.training.schedule import lr_factor
+
+CHECKPOINT = "checkpoint.pt"
+
+
+@dataclass(frozen=True)
+class TrainOptions:
+    """``total_steps`` is the schedule length; ``stop_at`` ends this invocation early (an interruption);
+    ``precise_bn_batches`` re-estimates the BN statistics over that many training batches once the schedule ends."""
+
+    total_steps: int
+    batch_size: int = 2
+    lr: float = 1e-4
+    weight_decay: float = 0.01
+    warmup_steps: int = 500
+    grad_clip: float = 35.0
+    checkpoint_every: int = 100
+    validate_every: int = 0
+    seed: int = 0
+    workers: int = 0
+    device: str = "cpu"
+    stop_at: int | None = None
+    precise_bn_batches: int = 0
+    progress: bool = True
+
+
+class FrameDataset(Dataset):
+    """What the trainer needs from a dataset: ``len`` and ``load(index, seed) -> fusion.batch.Sample``."""
+
+    def __len__(self) -> int:
+        raise NotImplementedError
+
+    def load(self, index: int, seed: int):
+        raise NotImplementedError
+
+    def __getitem__(self, item: tuple[int, int]):
+        index, seed = item
+        return self.load(index, seed)
+
+
+class StepSampler(Sampler):
+    """Batches of ``(index, augmentation seed)`` for steps ``start, start + 1, ...`` (see the module docstring);
+    with several processes, rank ``r`` takes the ``r``-th of ``world_size`` consecutive batches of each step."""
+
+    def __init__(self, size: int, batch_size: int, seed: int, start: int, stop: int, rank: int = 0,
+                 world_size: int = 1):
+        if size < batch_size * world_size:
+            raise ValueError(f"dataset of {size} frames is smaller than one batch of {batch_size} x {world_size}")
+        self.size, self.batch_size, self.seed, self.start, self.stop = size, batch_size, seed, start, stop
+        self.rank, self.world_size = rank, world_size
+        self.steps_per_epoch = size // (batch_size * world_size)
+
+    def __len__(self) -> int:
+        return max(0, self.stop - self.start)
+
+    def __iter__(self):
+        permutation, epoch = None, -1
+        for step in range(self.start, self.stop):
+            if step // self.steps_per_epoch != epoch:
+                epoch = step // self.steps_per_epoch
+                permutation = torch.randperm(self.size, generator=torch.Generator().manual_seed(self.seed + epoch))
+            offset = ((step % self.steps_per_epoch) * self.world_size + self.rank) * self.batch_size
+            indices = permutation[offset: offset + self.batch_size].tolist()
+            yield [(index, ((self.seed * 1_000_003 + epoch) * 1_000_003 + index) % 2**31) for index in indices]
+
+
+def build_optimizer(model: torch.nn.Module, options: TrainOptions):
+    optimizer = torch.optim.AdamW(model.parameters(), lr=options.lr, weight_decay=options.weight_decay, foreach=True)
+    scheduler = torch.optim.lr_scheduler.LambdaLR(
+        optimizer, lambda step: lr_factor(step, options.total_steps, min(options.warmup_steps, options.total_steps)))
+    return optimizer, scheduler
+
+
+def train(config: DetectorConfig, dataset: FrameDataset, out_dir: str | Path, options: TrainOptions,
+          resume: bool = False, validate: Callable[[Detector, int], dict[str, float]] | None = None) -> dict:
+    """Train ``config`` on ``dataset`` into ``out_dir`` (checkpoint.pt, losses.csv, losses.png).
+
+    Under ``torchrun`` (an initialised process group) the model is wrapped in DistributedDataParallel, every rank
+    reads its own share of each step's frames and rank 0 writes the outputs.
+
+    Returns ``{"step": last step, "history": logged rows}``.
+    """
+    out_dir = Path(out_dir)
+    device = torch.device(options.device)
+    torch.manual_seed(options.seed)
+    distributed = torch.distributed.is_available() and torch.distributed.is_initialized()
+    rank = torch.distributed.get_rank() if distributed else 0
+    world_size = torch.distributed.get_world_size() if distributed else 1
+    model = Detector(config).to(device).train()
+    network = model
+    if distributed:
+        network = torch.nn.parallel.DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda"
+                                                            else None)
+    optimizer, scheduler = build_optimizer(model, options)
+    use_amp = device.type == "cuda"
+    scaler = torch.amp.GradScaler("cuda", enabled=use_amp)
+    state = None
+    if resume and (out_dir / CHECKPOINT).exists():
+        state = load_checkpoint(out_dir / CHECKPOINT, map_location=device)
+    step = state["step"] if state else 0
+    history = list(state["history"]) if state else []
+    stop = min(options.total_steps, options.stop_at if options.stop_at is not None else options.total_steps)
+    sampler = StepSampler(len(dataset), options.batch_size, options.seed, step, stop, rank, world_size)
+    loader = DataLoader(dataset, batch_sampler=sampler, collate_fn=collate, num_workers=options.workers)
+    batches = iter(loader)  # draws the loader's base seed from the global RNG, before any restored state
+    if state:
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        scheduler.load_state_dict(state["scheduler"])
+        scaler.load_state_dict(state["scaler"])
+        set_rng_state(state["rng"])
+    bar = tqdm(total=stop, initial=step, desc=f"train {config.name}", disable=not options.progress or rank != 0)
+
+    def checkpoint():
+        if rank != 0:
+            return
+        save_checkpoint(out_dir / CHECKPOINT, {
+            "model": model.state_dict(), "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
+            "scaler": scaler.state_dict(), "rng": rng_state(), "step": step, "history": history,
+            "config": config.to_dict(), "options": dataclasses.asdict(options)})
+        write_csv(out_dir / "losses.csv", history)
+        write_png(out_dir / "losses.png", history, f"{config.name} ({config.dataset}, {config.size})")
+
+    for batch in batches:
+        started = time.perf_counter()
+        batch = batch.to(device)
+        with torch.autocast(device.type, dtype=torch.float16, enabled=use_amp):
+            losses = network(batch)
+        optimizer.zero_grad(set_to_none=True)
+        scaler.scale(losses["total"]).backward()
+        scaler.unscale_(optimizer)
+        grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), options.grad_clip)
+        scaler.step(optimizer)
+        scaler.update()
+        scheduler.step()
+        step += 1
+        row = {"step": step, "lr": optimizer.param_groups[0]["lr"], "grad_norm": float(grad_norm),
+               "seconds": time.perf_counter() - started}
+        row.update({f"loss/{k}": float(v.detach()) for k, v in losses.items()})
+        if not math.isfinite(row["loss/total"]):
+            raise FloatingPointError(f"non-finite loss at step {step}: {row}")
+        if validate is not None and options.validate_every and step % options.validate_every == 0:
+            model.eval()
+            row.update({f"val/{k}": float(v) for k, v in validate(model, step).items()})
+            model.train()
+        history.append(row)
+        bar.update(1)
+        bar.set_postfix(loss=f"{row['loss/total']:.3f}")
+        if step % options.checkpoint_every == 0 or step == stop:
+            checkpoint()
+    bar.close()
+    if options.precise_bn_batches and step == options.total_steps and stop == options.total_steps:
+        precise_batch_norm(network, dataset, options, device)
+        checkpoint()
+    if step == 0 or not (out_dir / CHECKPOINT).exists():
+        checkpoint()
+    return {"step": step, "history": history, "model": model}
+
+
+@torch.no_grad()
+def precise_batch_norm(network: torch.nn.Module, dataset: FrameDataset, options: TrainOptions, device) -> None:
+    """Replace the BN running statistics by their average over ``precise_bn_batches`` training batches."""
+    norms = [m for m in network.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
+    momenta = [norm.momentum for norm in norms]
+    for norm in norms:
+        norm.reset_running_stats()
+        norm.momentum = None  # cumulative average
+    sampler = StepSampler(len(dataset), options.batch_size, options.seed + 1, 0, options.precise_bn_batches)
+    network.train()
+    for batch in DataLoader(dataset, batch_sampler=sampler, collate_fn=collate, num_workers=options.workers):
+        network(batch.to(device))
+    for norm, momentum in zip(norms, momenta):
+        norm.momentum = momentum

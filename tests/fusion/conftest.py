@@ -1,0 +1,19 @@
+"""Fusion tests use only the free cores: oversubscribed OpenMP threads made steps 10-50x slower in measurements.
+
+``FUSION_TEST_THREADS`` overrides the count; otherwise it is the cores this process may use minus the current
+one-minute load (at least 1).
+"""
+import os
+
+import torch
+
+
+def _free_cores() -> int:
+    if os.environ.get("FUSION_TEST_THREADS"):
+        return max(1, int(os.environ["FUSION_TEST_THREADS"]))
+    cores = len(os.sched_getaffinity(0))
+    return max(1, min(cores, cores - int(os.getloadavg()[0] + 0.5)))
+
+
+torch.set_num_threads(_free_cores())
+torch.set_num_interop_threads(1)
