@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from calibkit.cli_support import ArgumentParser, UserError, atomic_write_bytes, run_cli
+from calibkit.extrinsics.commands import add_commands as add_extrinsics_commands
 from calibkit.io import load_camera, save_camera
 
 MODEL_CHOICES = ("mei", "ocam", "kb", "ds", "eucm", "pinhole")
@@ -126,6 +127,7 @@ def build_parser() -> ArgumentParser:
     sub.add_argument("--seed", type=int, default=0, help="random seed (same seed, same bytes)")
     sub.add_argument("--dual-fisheye", action="store_true",
                      help="Dur360BEV-style 2:1 frames holding two back-to-back lenses, each half rotated by 90 deg")
+    add_extrinsics_commands(commands)
     return parser
 
 
