@@ -48,20 +48,20 @@ def _info(args) -> None:
     print(json.dumps(description, indent=2))
 
 
-def _project(args) -> None:
+def _map_file(args, source: str, columns: int, method: str, noun: str) -> None:
+    """Apply ``camera.project`` or ``camera.unproject`` to the rows of a .npy file and save the result."""
     camera = load_camera(args.file, tangential=not args.radial_only)
-    points = _read_array(args.points, 3)
-    uv, valid = camera.project(points)
-    _write_array(args.out, uv)
-    print(f"{int(np.sum(valid))} of {valid.size} points project validly; invalid pixels are NaN in {args.out}")
+    values, valid = getattr(camera, method)(_read_array(source, columns))
+    _write_array(args.out, values)
+    print(f"{int(np.sum(valid))} of {valid.size} {noun} map validly; invalid entries are NaN in {args.out}")
+
+
+def _project(args) -> None:
+    _map_file(args, args.points, 3, "project", "points")
 
 
 def _unproject(args) -> None:
-    camera = load_camera(args.file, tangential=not args.radial_only)
-    pixels = _read_array(args.pixels, 2)
-    rays, valid = camera.unproject(pixels)
-    _write_array(args.out, rays)
-    print(f"{int(np.sum(valid))} of {valid.size} pixels unproject validly; invalid rays are NaN in {args.out}")
+    _map_file(args, args.pixels, 2, "unproject", "pixels")
 
 
 def _convert_model(args) -> None:

@@ -24,7 +24,7 @@ def test_project_and_unproject_files(tmp_path, capsys):
     np.save(tmp_path / "points.npy", points)
     assert main(["project", "--radial-only", str(KITTI360_YAMLS[1]), str(tmp_path / "points.npy"),
                  str(tmp_path / "uv.npy")]) == 0
-    assert "2 of 3 points" in capsys.readouterr().out
+    assert "2 of 3 points map validly" in capsys.readouterr().out
     uv = np.load(tmp_path / "uv.npy")
     expected, _ = camera.project(points)
     np.testing.assert_array_equal(uv, expected)
