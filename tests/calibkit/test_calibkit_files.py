@@ -80,3 +80,18 @@ def test_cli_reports_bad_file_in_one_line_with_exit_code_2(tmp_path):
     assert result.returncode == 2
     assert result.stdout == ""
     assert re.fullmatch(rf"calibkit: error: {re.escape(str(path))}:14: gamma1: [^\n]*\n", result.stderr)
+
+
+def test_atomic_writes_get_the_usual_file_mode(tmp_path):
+    import os
+    import stat
+
+    from calibkit.cli_support import atomic_write_text
+
+    previous = os.umask(0o022)
+    try:
+        atomic_write_text(tmp_path / "out.txt", "x\n")
+    finally:
+        os.umask(previous)
+    assert stat.S_IMODE((tmp_path / "out.txt").stat().st_mode) == 0o644
+    assert [path.name for path in tmp_path.iterdir()] == ["out.txt"]
