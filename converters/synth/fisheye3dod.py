@@ -15,6 +15,7 @@ import numpy as np
 from calibkit.io import format_ocam
 from tqdm import tqdm
 
+from converters.fisheye3dod import carla_matrix
 from converters.synth.boxes import points_in_boxes, transform_box
 from converters.synth.geometry import invert_pose, pose_matrix
 from converters.synth.lidar import carla_lidar_pattern, simulate_scan
@@ -51,16 +52,6 @@ ASSET_NAMES = {"car": "vehicle.tesla.model3", "parked_car": "vehicle.audi.a2", "
                "bus": "vehicle.mitsubishi.fusorosa", "cyclist": "vehicle.diamondback.century",
                "motorcyclist": "vehicle.yamaha.yzf", "pedestrian": "walker.pedestrian.0001",
                "standing_person": "walker.pedestrian.0012"}
-
-
-def carla_matrix(location, rotation) -> np.ndarray:
-    """The dataset code's ``get_matrix``: location (x, y, z), rotation (roll, pitch, yaw) in degrees."""
-    x, y, z = location
-    roll, pitch, yaw = np.radians(rotation)
-    cy, sy, cr, sr, cp, sp = np.cos(yaw), np.sin(yaw), np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
-    return np.array([[cp * cy, cy * sp * sr - sy * cr, -cy * sp * cr - sy * sr, x],
-                     [sy * cp, sy * sp * sr + cy * cr, -sy * sp * cr + cy * sr, y],
-                     [sp, -cp * sr, cp * cr, z], [0.0, 0.0, 0.0, 1.0]])
 
 
 def carla_transform_text(pose: np.ndarray) -> str:

@@ -1,0 +1,87 @@
+"""Benchmark: conversion frames per second of each converter with 1 and 2 workers against the I/O floor.
+
+For each dataset a replica is simulated once (``--frames`` frames at ``--scale``); the floor is measured in the same
+run as reading every source scan and writing it back to a scratch folder. Printed per converter: frames/s with 1 and
+2 workers, time / floor time (target <= 2) and the 2-worker speed-up (target near 2; the work unit is a scene, so
+the speed-up is bounded by the number and balance of scenes, and by the machine's own 2-process scaling, measured
+first). KITTI-360 images are linked, Fisheye3DOD's linked, Dur360BEV's hemispheres written.
+Run: ``.venv/bin/python bench/convert.py [--frames 24] [--scale 0.5]``.
+"""
+from __future__ import annotations
+
+import argparse
+import shutil
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+from converters.cli import main as convertkit
+
+SCANS = {"kitti360": "data_3d_raw/*/velodyne_points/data/*.bin", "fisheye3dod": "*/*/lidar/*.bin",
+         "dur360bev": "ouster_points/data/*.bin"}
+
+
+def spin(count: int) -> int:
+    total = 0
+    for value in range(count):
+        total += value
+    return total
+
+
+def machine_scaling(count: int = 4_000_000) -> float:
+    """Speed-up of two processes over one on a pure-Python loop: what 2 workers can gain on this machine."""
+    start = time.perf_counter()
+    spin(count)
+    spin(count)
+    serial = time.perf_counter() - start
+    with ProcessPoolExecutor(2) as pool:
+        start = time.perf_counter()
+        list(pool.map(spin, [count, count]))
+        parallel = time.perf_counter() - start
+    return serial / parallel
+
+
+def io_floor(replica: Path, pattern: str, scratch: Path) -> float:
+    """Seconds to read every scan of the replica and write it to ``scratch``."""
+    scratch.mkdir()
+    start = time.perf_counter()
+    for index, path in enumerate(sorted(replica.glob(pattern))):
+        (scratch / f"{index}.bin").write_bytes(path.read_bytes())
+    return time.perf_counter() - start
+
+
+def timed_conversion(dataset: str, replica: Path, out: Path, workers: int) -> float:
+    start = time.perf_counter()
+    assert convertkit([dataset, str(replica), str(out), "--quiet", "--workers", str(workers)]) == 0
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=24)
+    parser.add_argument("--scale", type=float, default=0.5)
+    args = parser.parse_args()
+    print(f"machine: 2 processes run a pure-Python loop {machine_scaling():.2f}x faster than 1 (the bound on the "
+          "2-worker speed-up below)")
+    with tempfile.TemporaryDirectory(prefix="bench-convert-") as folder:
+        root = Path(folder)
+        for dataset, pattern in SCANS.items():
+            replica = root / f"{dataset}-replica"
+            assert convertkit(["synth", dataset, str(replica), "--frames", str(args.frames), "--seed", "11",
+                               "--scale", str(args.scale), "--quiet"]) == 0
+            frames = len(list(replica.glob(pattern)))
+            timed_conversion(dataset, replica, root / "warm", 1)   # warm the page cache and imports
+            shutil.rmtree(root / "warm")
+            floor = min(io_floor(replica, pattern, root / f"floor{k}") for k in range(3))
+            one = timed_conversion(dataset, replica, root / f"{dataset}-1", 1)
+            two = timed_conversion(dataset, replica, root / f"{dataset}-2", 2)
+            print(f"{dataset:12s} {frames} frames: 1 worker {frames / one:7.1f} frames/s "
+                  f"({one / floor:5.1f}x the I/O floor of {frames / floor:7.1f} frames/s), "
+                  f"2 workers {frames / two:7.1f} frames/s (speed-up {one / two:4.2f})")
+            for path in root.glob("floor*"):
+                shutil.rmtree(path)
+
+
+if __name__ == "__main__":
+    main()

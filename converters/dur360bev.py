@@ -1,0 +1,278 @@
+"""Dur360BEV -> nuScenes store rows, one contiguous run of train or test frames (scene) at a time (datasets.md §3).
+
+Frames: LIDAR_TOP = the Ouster frame (x forward, y left, z up); ego = the LiDAR frame (labels are given in it; no
+vehicle frame or lever arm is published), so LIDAR_TOP's calibrated_sensor is the identity; global = a local
+east-north-up plane about ``ENU_ORIGIN`` (equirectangular projection of the OXTS latitude/longitude, z = altitude),
+ego rotation R_z(yaw) R_y(pitch) R_x(roll) [inferred: KITTI OXTS convention, yaw 0 = east, counter-clockwise].
+Cameras: the dual-fisheye frame is split into two upright hemisphere images (undoing the stored ±90° rotations),
+co-located with and axis-aligned to the LiDAR as the official models assume; each has the ideal 203° equidistant
+OCam model ``calibkit.OCam.equidistant(H, H, 203)`` unless a fitted calibration is given (``--calibration``).
+The hemisphere images are derived files, so they are always written (``--images link`` cannot apply).
+Labels: ``Type dz dy dx x y z yaw`` (box centre, LiDAR frame); there are no track ids, so every box is its own
+instance (no velocities, as the dataset's NDS without velocity protocol).
+"""
+from __future__ import annotations
+
+import datetime
+import functools
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+from pyquaternion import Quaternion
+
+import calibkit
+from calibkit.cli_support import atomic_write_bytes
+from converters.boxes import box_transform, count_points_in_boxes
+from converters.kitti360_source import read_timestamps
+from converters.nuscenes_store import (attribute_rows, category_rows, link_chain, log_and_map, orthonormal,
+                                       pose_record, token)
+from converters.sensor_files import write_lidar
+from converters.work import BadInput, Options, SceneResult, ScenePlan, read_text
+
+DATASET = "dur360bev"
+CLASSES = ("car", "cyclist", "pedestrian")
+# label Type -> class; the official BEV targets merge Bus and Truck into Car; other types are ignored as there.
+LABELS = {"Car": "car", "Bus": "car", "Truck": "car", "Pedestrian": "pedestrian", "Cyclist": "cyclist"}
+MODALITIES = ("image", "labels", "ouster_points", "oxts")
+OUSTER_FIELDS = 9           # x y z intensity t reflectivity ring ambient range(mm)
+LENS_FOV_DEG = 203.0
+# Which lens faces forward is undocumented; the dense model maps the front to the right half [inferred].
+HALVES = {"CAM_FRONT": "right", "CAM_BACK": "left"}
+# T_lidar<-camera rotations of the axis-aligned lenses (columns = camera x, y, z in the LiDAR frame).
+LIDAR_FROM_CAMERA = {"CAM_FRONT": np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]),
+                     "CAM_BACK": np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])}
+ENU_ORIGIN = (54.75635, -1.54795)   # centre of the dataset's OSM box (lat, lon in degrees)
+EARTH_RADIUS = 6378137.0
+SPLITS = {"train_indices": "dur360bev_train", "test_indices": "dur360bev_test"}
+LIDAR = "LIDAR_TOP"
+VISIBILITY_TOKEN = "4"   # not annotated [inferred]
+
+
+def frame_stems(root: Path) -> list[str]:
+    """Sorted stems of ``image/data/*.png`` (the official loader's index order)."""
+    folder = root / "image" / "data"
+    if not folder.is_dir():
+        raise BadInput(f"{folder}: missing")
+    return sorted(p.stem for p in folder.glob("*.png") if len(p.name) == 14)
+
+
+def read_split(root: Path, count: int) -> dict[str, list[int]]:
+    """``metadata/dataset_indices.json`` = {"train_indices": [...], "test_indices": [...]} (the shipped pickle is
+    never unpickled)."""
+    path = root / "metadata" / "dataset_indices.json"
+    if not path.is_file() and (root / "metadata" / "dataset_indices.pkl").is_file():
+        raise BadInput(f"{path}: missing; the converter does not unpickle metadata/dataset_indices.pkl: write its "
+                       "two index lists as JSON {\"train_indices\": [...], \"test_indices\": [...]}")
+    try:
+        document = json.loads(read_text(path))
+    except ValueError as error:
+        raise BadInput(f"{path}: corrupt JSON ({error})") from None
+    for key in SPLITS:
+        values = document.get(key) if isinstance(document, dict) else None
+        if not isinstance(values, list) or not all(isinstance(v, int) and 0 <= v < count for v in values):
+            raise BadInput(f"{path}: field '{key}': expected a list of frame indices below {count}")
+    return {key: document[key] for key in SPLITS}
+
+
+@functools.lru_cache(maxsize=2)
+def load_index(root: Path) -> tuple[list[str], dict[str, list]]:
+    """Frame stems and the timestamps of every modality (equal counts asserted, as the official loader)."""
+    stems = frame_stems(root)
+    stamps = {m: read_timestamps(root / m / "timestamps.txt") for m in MODALITIES}
+    for modality, values in stamps.items():
+        if len(values) != len(stems):
+            raise BadInput(f"{root / modality / 'timestamps.txt'}: {len(values)} timestamps for {len(stems)} frames "
+                           "(mismatched timestamp count)")
+    return stems, stamps
+
+
+def plan_scenes(root: Path, subsample: int = 1) -> list[ScenePlan]:
+    """Scenes = maximal runs of consecutive indices of one split; training runs keep every ``subsample``-th frame."""
+    stems, _ = load_index(root)
+    plans = []
+    for key, split in SPLITS.items():
+        indices = sorted(read_split(root, len(stems))[key])
+        runs: list[list[int]] = []
+        for index in indices:
+            if runs and index == runs[-1][-1] + 1:
+                runs[-1].append(index)
+            else:
+                runs.append([index])
+        for run in runs:
+            frames = run[::subsample] if key == "train_indices" else run
+            name = f"dur360bev-{split.split('_')[1]}-{stems[run[0]]}-{stems[run[-1]]}"
+            plans.append(ScenePlan(name, split, "", tuple(stems[i] for i in frames)))
+    return plans
+
+
+@functools.lru_cache(maxsize=4)
+def hemisphere_camera(calibration: Path | None, size: int):
+    camera = calibkit.load_camera(calibration) if calibration else calibkit.OCam.equidistant(size, size, LENS_FOV_DEG)
+    if (camera.width, camera.height) != (size, size):
+        raise BadInput(f"{calibration}: calibration is for {camera.width}x{camera.height} images, the hemispheres "
+                       f"are {size}x{size}")
+    return camera
+
+
+def hemispheres(path: Path) -> dict[str, np.ndarray]:
+    """Upright hemisphere images of a stored dual-fisheye frame (BGR): the loader's ``pre_dualfisheye``."""
+    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if image is None:
+        raise BadInput(f"{path}: missing or unreadable image")
+    height, width = image.shape[:2]
+    if width != 2 * height:
+        raise BadInput(f"{path}: expected a dual-fisheye frame of width 2 x height, got {width}x{height}")
+    halves = {"left": np.rot90(image[:, :height], -1), "right": np.rot90(image[:, height:], 1)}
+    return {channel: np.ascontiguousarray(halves[side]) for channel, side in HALVES.items()}
+
+
+def read_points(path: Path) -> np.ndarray:
+    """Ouster cloud -> (N, 5) x, y, z, intensity, ring of the points with a return (range > 0)."""
+    try:
+        data = path.read_bytes()
+    except OSError:
+        raise BadInput(f"{path}: missing scan") from None
+    if len(data) % (4 * OUSTER_FIELDS):
+        raise BadInput(f"{path}: truncated scan ({len(data)} bytes, not a multiple of {4 * OUSTER_FIELDS})")
+    cloud = np.frombuffer(data, dtype="<f4").reshape(-1, OUSTER_FIELDS)
+    return cloud[cloud[:, 8] > 0][:, [0, 1, 2, 3, 6]]
+
+
+def read_labels(path: Path) -> list[tuple[str, np.ndarray]]:
+    """(class, [x, y, z, l, w, h, yaw]) per label line of a known type."""
+    out = []
+    for number, line in enumerate(read_text(path).splitlines(), start=1):
+        fields = line.split()
+        if not fields:
+            continue
+        try:
+            dz, dy, dx, x, y, z, yaw = (float(v) for v in fields[1:])
+        except ValueError:
+            raise BadInput(f"{path}:{number}: expected 'Type dz dy dx x y z yaw'") from None
+        if not np.all(np.isfinite([dz, dy, dx, x, y, z, yaw])):
+            raise BadInput(f"{path}:{number}: non-finite value")
+        if min(dz, dy, dx) <= 0:
+            raise BadInput(f"{path}:{number}: non-positive box size")
+        if fields[0] in LABELS:
+            out.append((LABELS[fields[0]], np.array([x, y, z, dx, dy, dz, yaw])))
+    return out
+
+
+def read_oxts(path: Path) -> np.ndarray:
+    """T_global<-lidar (4, 4) from ``lat lon alt roll pitch yaw``."""
+    lines = read_text(path).splitlines()
+    try:
+        lat, lon, alt, roll, pitch, yaw = (float(v) for v in lines[0].split())
+    except (ValueError, IndexError):
+        raise BadInput(f"{path}:1: expected 6 numbers 'lat lon alt roll pitch yaw'") from None
+    lat0, lon0 = ENU_ORIGIN
+    rotation = (Quaternion(axis=[0, 0, 1], angle=yaw) * Quaternion(axis=[0, 1, 0], angle=pitch) *
+                Quaternion(axis=[1, 0, 0], angle=roll)).rotation_matrix
+    pose = np.eye(4)
+    pose[:3, :3] = rotation
+    pose[:3, 3] = [EARTH_RADIUS * np.cos(np.radians(lat0)) * np.radians(lon - lon0),
+                   EARTH_RADIUS * np.radians(lat - lat0), alt]
+    return pose
+
+
+def write_png(image: np.ndarray, path: Path) -> None:
+    ok, data = cv2.imencode(".png", image)
+    if not ok:
+        raise RuntimeError(f"PNG encoding failed for {path}")
+    atomic_write_bytes(path, data.tobytes())
+
+
+def convert_scene(root: Path, out: Path, plan: ScenePlan, options: Options) -> SceneResult:
+    stems, stamps = load_index(root)
+    position = {stem: i for i, stem in enumerate(stems)}
+    result = SceneResult(tables={name: [] for name in ("sample", "sample_data", "ego_pose", "sample_annotation",
+                                                       "instance", "scene", "sensor", "calibrated_sensor")})
+    tables = result.tables
+    first_day = datetime.datetime.fromtimestamp(stamps["ouster_points"][0] // 1_000_000, datetime.timezone.utc)
+    log, map_record = log_and_map("dur360bev", "dur360bev", f"{first_day:%Y-%m-%d}", "durham")
+    tables.update(log=[log], map=[map_record], category=category_rows(CLASSES), attribute=attribute_rows(()))
+    lidar_sensor = {"token": token("sensor", DATASET, LIDAR), "channel": LIDAR, "modality": "lidar"}
+    tables["sensor"].append(lidar_sensor)
+    tables["calibrated_sensor"].append(dict(token=token("calibrated_sensor", DATASET, LIDAR),
+                                            sensor_token=lidar_sensor["token"], camera_intrinsic=[],
+                                            **pose_record(np.eye(4))))
+    scene_token = token("scene", DATASET, plan.name)
+    chains: dict[str, list] = {LIDAR: [], **{ch: [] for ch in HALVES}}
+    samples = []
+    calibration = options.calibration
+    for stem in plan.frames:
+        index = position[stem]
+        try:
+            points = read_points(root / "ouster_points" / "data" / f"{stem}.bin")
+            labels = read_labels(root / "labels" / "data" / f"{stem}.txt")
+            world_from_lidar = read_oxts(root / "oxts" / "data" / f"{stem}.txt")
+            images = hemispheres(root / "image" / "data" / f"{stem}.png")
+            for modality in MODALITIES:
+                if stamps[modality][index] is None:
+                    raise BadInput(f"{root / modality / 'timestamps.txt'}:{index + 1}: empty timestamp")
+        except BadInput as error:
+            if not options.skip_bad:
+                raise
+            result.skipped.append({"scene": plan.name, "frame": stem, "error": str(error)})
+            continue
+        sample_token = token("sample", DATASET, stem)
+        stamp = stamps["ouster_points"][index]
+        samples.append({"token": sample_token, "timestamp": stamp, "scene_token": scene_token})
+        readings = [(LIDAR, f"samples/{LIDAR}/dur360bev__{LIDAR}__{stem}.pcd.bin", "pcd", 0, 0, stamp)]
+        write_lidar(points, out / readings[0][1])
+        for channel, image in images.items():
+            camera = hemisphere_camera(calibration, image.shape[0])
+            if not any(cs["token"] == token("calibrated_sensor", DATASET, channel)
+                       for cs in tables["calibrated_sensor"]):
+                tables["sensor"].append({"token": token("sensor", DATASET, channel), "channel": channel,
+                                         "modality": "camera"})
+                pose = np.eye(4)
+                pose[:3, :3] = LIDAR_FROM_CAMERA[channel]
+                f = -camera.ss[0]
+                document = camera.to_dict()
+                document["source"] = str(calibration.name) if calibration else \
+                    f"ideal equidistant {LENS_FOV_DEG:g} deg (calibkit.OCam.equidistant), as the official code"
+                tables["calibrated_sensor"].append(dict(
+                    token=token("calibrated_sensor", DATASET, channel), sensor_token=token("sensor", DATASET, channel),
+                    camera_intrinsic=[[f, 0.0, camera.yc], [0.0, camera.c * f, camera.xc], [0.0, 0.0, 1.0]],
+                    camera_model={"type": document["model"], **document}, **pose_record(pose)))
+            filename = f"samples/{channel}/dur360bev__{channel}__{stem}.png"
+            write_png(image, out / filename)
+            readings.append((channel, filename, "png", image.shape[1], image.shape[0], stamps["image"][index]))
+        for channel, filename, fileformat, width, height, time_us in readings:
+            pose_token = token("ego_pose", DATASET, stem, channel)
+            tables["ego_pose"].append({"token": pose_token, "timestamp": time_us, **pose_record(world_from_lidar)})
+            chains[channel].append({
+                "token": token("sample_data", DATASET, stem, channel), "sample_token": sample_token,
+                "ego_pose_token": pose_token, "calibrated_sensor_token": token("calibrated_sensor", DATASET, channel),
+                "filename": filename, "fileformat": fileformat, "width": width, "height": height,
+                "timestamp": time_us, "is_key_frame": True})
+        transforms = np.array([box_transform(box) for _, box in labels]).reshape(-1, 4, 4)
+        counts = count_points_in_boxes(points[:, :3], transforms)
+        rotation = Quaternion(matrix=orthonormal(world_from_lidar[:3, :3]))
+        for number, ((name, box), count) in enumerate(zip(labels, counts)):
+            instance_token = token("instance", DATASET, stem, number)
+            annotation_token = token("sample_annotation", DATASET, stem, number)
+            tables["sample_annotation"].append({
+                "token": annotation_token, "sample_token": sample_token, "instance_token": instance_token,
+                "attribute_tokens": [], "visibility_token": VISIBILITY_TOKEN,
+                "translation": [float(v) for v in world_from_lidar[:3, :3] @ box[:3] + world_from_lidar[:3, 3]],
+                "size": [float(box[4]), float(box[3]), float(box[5])],
+                "rotation": [float(v) for v in (rotation * Quaternion(axis=[0, 0, 1], angle=box[6])).elements],
+                "num_lidar_pts": int(count), "num_radar_pts": 0, "prev": "", "next": ""})
+            tables["instance"].append({"token": instance_token, "category_token": token("category", name),
+                                       "nbr_annotations": 1, "first_annotation_token": annotation_token,
+                                       "last_annotation_token": annotation_token})
+    link_chain(samples)
+    tables["sample"] = samples
+    for rows in chains.values():
+        link_chain(rows)
+        tables["sample_data"].extend(rows)
+    if samples:
+        tables["scene"].append({"token": scene_token, "name": plan.name, "log_token": log["token"],
+                                "nbr_samples": len(samples), "description": f"Dur360BEV frames {plan.frames[0]}-"
+                                f"{plan.frames[-1]} ({plan.split})", "first_sample_token": samples[0]["token"],
+                                "last_sample_token": samples[-1]["token"]})
+    return result

@@ -1,0 +1,257 @@
+"""Fisheye3DOD -> nuScenes store rows, one (CARLA scene, vehicle, split) at a time (datasets.md §4).
+
+Frames: LIDAR_TOP = the dataset's LiDAR frame (x forward, y left, z up); ego = the LiDAR frame (the dataset evaluates
+in it and defines no vehicle frame), so LIDAR_TOP's calibrated_sensor is the identity; global = CARLA's world in the
+dataset's right-handed reading (location [x, -y, z], rotation [roll, -pitch, -yaw], its ``get_matrix``);
+ego_pose = the LiDAR's ``sensor_metadata.txt`` pose. Cameras: OpenCV axes, T_lidar<-cam = sensor2lidar ·
+SENSOR_FROM_CAMERA, all four sharing the root ``calib_results.txt`` (OCam). Boxes: ``bounding_box`` =
+[x, y, z (gravity centre), l, w, h, yaw] in the LiDAR frame, stored in the global frame with the full pose rotation.
+"""
+from __future__ import annotations
+
+import functools
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+from pyquaternion import Quaternion
+
+import calibkit
+from converters.boxes import box_transform, count_points_in_boxes
+from converters.nuscenes_store import (attribute_rows, category_rows, link_chain, log_and_map, orthonormal,
+                                       pose_record, token)
+from converters.sensor_files import place_image, write_lidar
+from converters.work import BadInput, Options, SceneResult, ScenePlan, read_text
+
+DATASET = "fisheye3dod"
+CLASSES = ("Car", "Van", "Truck", "Bus", "Pedestrian", "Cyclist")
+ATTRIBUTES = ("pedestrian.moving", "cycle.with_rider", "vehicle.moving")   # vocabulary only: no box carries one
+CAMERAS = {"CAM_FRONT": "fisheye_camera_front", "CAM_LEFT": "fisheye_camera_left",
+           "CAM_RIGHT": "fisheye_camera_right", "CAM_BACK": "fisheye_camera_rear"}
+LIDAR = "LIDAR_TOP"
+SPLITS = {"train": "fisheye3dod_train", "val": "fisheye3dod_val"}
+FRAME_PERIOD_US = 100_000      # CARLA frame -> time: 10 frames per second (2 Hz key frames, step 5) [inferred]
+SENSOR_FROM_CAMERA = np.array([[0.0, 0.0, 1.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 0.0], [0, 0, 0, 1.0]])
+METADATA = re.compile(r"frame=(\d+),\s+.*?Transform\(Location\(x=([-.\d]+),\s+y=([-.\d]+),\s+z=([-.\d]+)\),\s+"
+                      r"Rotation\(pitch=([-.\d]+),\s+yaw=([-.\d]+),\s+roll=([-.\d]+)\)\)")
+NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
+VISIBILITY_TOKEN = "4"         # not annotated [inferred]
+
+
+def carla_matrix(location, rotation_deg) -> np.ndarray:
+    """The dataset's ``get_matrix``: (x, y, z), (roll, pitch, yaw) in degrees -> 4x4 (datasets.md §4.3)."""
+    x, y, z = location
+    roll, pitch, yaw = np.radians(rotation_deg)
+    cy, sy, cr, sr, cp, sp = np.cos(yaw), np.sin(yaw), np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
+    return np.array([[cp * cy, cy * sp * sr - sy * cr, -cy * sp * cr - sy * sr, x],
+                     [sy * cp, sy * sp * sr + cy * cr, -sy * sp * cr + cy * sr, y],
+                     [sp, -cp * sr, cp * cr, z], [0.0, 0.0, 0.0, 1.0]])
+
+
+@functools.lru_cache(maxsize=64)
+def read_metadata(path: Path) -> dict[int, np.ndarray]:
+    """``{frame: T_world<-sensor}`` of a ``sensor_metadata.txt``."""
+    poses = {}
+    for number, line in enumerate(read_text(path).splitlines(), start=1):
+        if not line.strip():
+            continue
+        match = METADATA.search(line)
+        if not match:
+            raise BadInput(f"{path}:{number}: not 'frame=N, ... Transform(Location(...), Rotation(...))'")
+        try:
+            x, y, z, pitch, yaw, roll = (float(v) for v in match.groups()[1:])
+        except ValueError:
+            raise BadInput(f"{path}:{number}: malformed number") from None
+        poses[int(match[1])] = carla_matrix((x, -y, z), (roll, -pitch, -yaw))
+    return poses
+
+
+def read_image_set(root: Path, split: str) -> list[dict]:
+    path = root / "ImageSets-2hz" / f"{split}.json"
+    try:
+        entries = json.loads(read_text(path))
+    except ValueError as error:
+        raise BadInput(f"{path}: corrupt JSON ({error})") from None
+    if not isinstance(entries, list):
+        raise BadInput(f"{path}: expected a list of frame entries")
+    for index, entry in enumerate(entries):
+        for key in ("scene_name", "vehicle_name", "frame_id"):
+            if not isinstance(entry, dict) or not NAME.match(str(entry.get(key, ""))) or \
+                    str(entry.get(key)) in (".", ".."):
+                raise BadInput(f"{path}: entry {index}: field '{key}': missing or not a plain name inside the root")
+    return entries
+
+
+def plan_scenes(root: Path, subsample: int = 1) -> list[ScenePlan]:
+    """One scene per (CARLA scene, vehicle, split); training scenes keep every ``subsample``-th key frame."""
+    plans = []
+    for split, store_split in SPLITS.items():
+        groups: dict[tuple[str, str], list[str]] = {}
+        for entry in read_image_set(root, split):
+            groups.setdefault((entry["scene_name"], entry["vehicle_name"]), []).append(entry["frame_id"])
+        for (scene, vehicle), frames in sorted(groups.items()):
+            frames = sorted(frames, key=int)
+            if split == "train":
+                frames = frames[::subsample]
+            plans.append(ScenePlan(f"fisheye3dod-{split}-{scene}-{vehicle}", store_split, f"{scene}/{vehicle}",
+                                   tuple(frames)))
+    return plans
+
+
+@functools.lru_cache(maxsize=2)
+def load_camera(root: Path):
+    return calibkit.load_camera(root / "calib_results.txt")
+
+
+def camera_record(camera, lidar_from_camera: np.ndarray, channel: str, scene: str) -> tuple[dict, dict]:
+    """sensor and calibrated_sensor rows (C3: OCam K = [[f, 0, yc], [0, c f, xc], [0, 0, 1]], f = -ss[0])."""
+    sensor = {"token": token("sensor", DATASET, channel), "channel": channel, "modality": "camera"}
+    f = -camera.ss[0]
+    document = camera.to_dict()
+    calibrated = dict(token=token("calibrated_sensor", DATASET, scene, channel), sensor_token=sensor["token"],
+                      camera_intrinsic=[[f, 0.0, camera.yc], [0.0, camera.c * f, camera.xc], [0.0, 0.0, 1.0]],
+                      camera_model={"type": document["model"], **document}, **pose_record(lidar_from_camera))
+    return sensor, calibrated
+
+
+def read_labels(path: Path) -> list[dict]:
+    try:
+        labels = json.loads(read_text(path))
+    except ValueError as error:
+        raise BadInput(f"{path}: corrupt JSON ({error})") from None
+    if not isinstance(labels, list):
+        raise BadInput(f"{path}: expected a list of objects")
+    for index, label in enumerate(labels):
+        box = np.asarray(label.get("bounding_box", []) if isinstance(label, dict) else [], dtype=object)
+        try:
+            box = box.astype(np.float64)
+        except (TypeError, ValueError):
+            box = np.zeros(0)
+        if box.shape != (7,) or not np.all(np.isfinite(box)):
+            raise BadInput(f"{path}: object {index}: field 'bounding_box': expected 7 finite numbers")
+        if not np.all(box[3:6] > 0):
+            raise BadInput(f"{path}: object {index}: field 'bounding_box': non-positive box size")
+        if label.get("class") not in CLASSES or not isinstance(label.get("id"), int):
+            raise BadInput(f"{path}: object {index}: field 'class'/'id': expected one of {CLASSES} and an integer")
+    return labels
+
+
+def read_points(path: Path) -> np.ndarray:
+    try:
+        data = path.read_bytes()
+    except OSError:
+        raise BadInput(f"{path}: missing scan") from None
+    if len(data) % 16:
+        raise BadInput(f"{path}: truncated scan ({len(data)} bytes, not a multiple of 16)")
+    return np.frombuffer(data, dtype="<f4").reshape(-1, 4)
+
+
+def convert_scene(root: Path, out: Path, plan: ScenePlan, options: Options) -> SceneResult:
+    folder = root / plan.source
+    scene_name, vehicle = plan.source.split("/")
+    camera = load_camera(root)
+    lidar_poses = read_metadata(folder / "lidar" / "sensor_metadata.txt")
+    camera_poses = {ch: read_metadata(folder / name / "sensor_metadata.txt") for ch, name in CAMERAS.items()}
+    result = SceneResult(tables={name: [] for name in ("sample", "sample_data", "ego_pose", "sample_annotation",
+                                                       "instance", "scene", "sensor", "calibrated_sensor")})
+    lidar_sensor = {"token": token("sensor", DATASET, LIDAR), "channel": LIDAR, "modality": "lidar"}
+    lidar_cs = dict(token=token("calibrated_sensor", DATASET, plan.name, LIDAR), sensor_token=lidar_sensor["token"],
+                    camera_intrinsic=[], **pose_record(np.eye(4)))
+    result.tables["sensor"].append(lidar_sensor)
+    result.tables["calibrated_sensor"].append(lidar_cs)
+    log, map_record = log_and_map(plan.source, vehicle, scene_name.rsplit("-", 1)[-1][:10].replace("_", "-"),
+                                  scene_name.split("-")[1] if scene_name.count("-") >= 3 else "carla")
+    tables = result.tables
+    tables.update(log=[log], map=[map_record], category=category_rows(CLASSES), attribute=attribute_rows(ATTRIBUTES))
+    calibrated: dict[str, dict] = {}
+    scene_token = token("scene", DATASET, plan.name)
+    chains: dict[str, list] = {LIDAR: [], **{ch: [] for ch in CAMERAS}}
+    instances: dict[int, list] = {}
+    samples = []
+    for frame_id in plan.frames:
+        frame = int(frame_id)
+        try:
+            if frame not in lidar_poses:
+                raise BadInput(f"{folder / 'lidar' / 'sensor_metadata.txt'}: no pose of frame {frame}")
+            points = read_points(folder / "lidar" / f"{frame_id}.bin")
+            labels = read_labels(folder / "label_3d" / f"{frame_id}.json")
+            images = {}
+            for channel, name in CAMERAS.items():
+                images[channel] = folder / name / f"{frame_id}.png"
+                if not images[channel].is_file():
+                    raise BadInput(f"{images[channel]}: missing image")
+                if frame not in camera_poses[channel]:
+                    raise BadInput(f"{folder / name / 'sensor_metadata.txt'}: no pose of frame {frame} "
+                                   "(an image without a pose)")
+        except BadInput as error:
+            if not options.skip_bad:
+                raise
+            result.skipped.append({"scene": plan.name, "frame": frame_id, "error": str(error)})
+            continue
+        world_from_lidar = lidar_poses[frame]
+        lidar_from_world = np.linalg.inv(world_from_lidar)
+        sample_token = token("sample", DATASET, plan.source, frame_id)
+        stamp = frame * FRAME_PERIOD_US
+        samples.append({"token": sample_token, "timestamp": stamp, "scene_token": scene_token})
+        readings = [(LIDAR, f"samples/{LIDAR}/{scene_name}__{vehicle}__{LIDAR}__{frame_id}.pcd.bin", "pcd", 0, 0,
+                     lidar_cs["token"])]
+        for channel, source in images.items():
+            lidar_from_camera = lidar_from_world @ camera_poses[channel][frame] @ SENSOR_FROM_CAMERA
+            sensor, cs = camera_record(camera, lidar_from_camera, channel, plan.name)
+            if channel not in calibrated:
+                calibrated[channel] = cs
+                tables["sensor"].append(sensor)
+                tables["calibrated_sensor"].append(cs)
+            elif not np.allclose(lidar_from_camera[:3], calibration_matrix(calibrated[channel]), atol=1e-4):
+                raise BadInput(f"{folder / CAMERAS[channel] / 'sensor_metadata.txt'}: frame {frame}: the camera "
+                               "moved relative to the LiDAR (more than 0.1 mm / 1e-4 rad)")
+            readings.append((channel, f"samples/{channel}/{scene_name}__{vehicle}__{channel}__{frame_id}.png", "png",
+                             camera.width, camera.height, calibrated[channel]["token"]))
+            place_image(source, out / readings[-1][1], options.images)
+        write_lidar(points, out / readings[0][1])
+        for channel, filename, fileformat, width, height, cs_token in readings:
+            pose_token = token("ego_pose", DATASET, plan.source, frame_id, channel)
+            tables["ego_pose"].append({"token": pose_token, "timestamp": stamp, **pose_record(world_from_lidar)})
+            chains[channel].append({
+                "token": token("sample_data", DATASET, plan.source, frame_id, channel), "sample_token": sample_token,
+                "ego_pose_token": pose_token, "calibrated_sensor_token": cs_token, "filename": filename,
+                "fileformat": fileformat, "width": width, "height": height, "timestamp": stamp, "is_key_frame": True})
+        transforms = np.array([box_transform(np.array(label["bounding_box"], dtype=np.float64)) for label in labels])
+        counts = count_points_in_boxes(points[:, :3], transforms.reshape(-1, 4, 4))
+        rotation = Quaternion(matrix=orthonormal(world_from_lidar[:3, :3]))
+        for label, count in zip(labels, counts):
+            x, y, z, length, width, height, yaw = (float(v) for v in label["bounding_box"])
+            centre = world_from_lidar[:3, :3] @ [x, y, z] + world_from_lidar[:3, 3]
+            box_rotation = rotation * Quaternion(axis=[0.0, 0.0, 1.0], angle=yaw)
+            instances.setdefault(label["id"], []).append({
+                "token": token("sample_annotation", DATASET, plan.name, label["id"], frame_id),
+                "sample_token": sample_token, "instance_token": token("instance", DATASET, plan.name, label["id"]),
+                "attribute_tokens": [], "visibility_token": VISIBILITY_TOKEN,
+                "translation": [float(v) for v in centre], "size": [width, length, height],
+                "rotation": [float(v) for v in box_rotation.elements], "num_lidar_pts": int(count), "num_radar_pts": 0,
+                "class": label["class"]})
+    link_chain(samples)
+    tables["sample"] = samples
+    for rows in chains.values():
+        link_chain(rows)
+        tables["sample_data"].extend(rows)
+    for actor, rows in sorted(instances.items()):
+        classes = {row.pop("class") for row in rows}
+        if len(classes) > 1:
+            raise BadInput(f"{folder / 'label_3d'}: object id {actor}: field 'class' changes between frames")
+        link_chain(rows)
+        tables["sample_annotation"].extend(rows)
+        tables["instance"].append({"token": rows[0]["instance_token"], "category_token": token("category", *classes),
+                                   "nbr_annotations": len(rows), "first_annotation_token": rows[0]["token"],
+                                   "last_annotation_token": rows[-1]["token"]})
+    if samples:
+        tables["scene"].append({"token": scene_token, "name": plan.name, "log_token": log["token"],
+                                "nbr_samples": len(samples), "description": f"{plan.source} ({plan.split})",
+                                "first_sample_token": samples[0]["token"], "last_sample_token": samples[-1]["token"]})
+    return result
+
+
+def calibration_matrix(record: dict) -> np.ndarray:
+    """3x4 [R | t] of a calibrated_sensor record."""
+    return np.hstack([Quaternion(record["rotation"]).rotation_matrix, np.array(record["translation"])[:, None]])

@@ -1,0 +1,267 @@
+"""KITTI-360 -> nuScenes store rows, one annotation window (scene) at a time (datasets.md §1, §2, §6.2).
+
+Frames: global = the KITTI-360 world (z up); ego = FLU at the IMU, T_global<-ego = poses[f] · F with
+F = diag(1, -1, -1, 1) (C1); LIDAR_TOP = the velodyne frame (FLU); cameras OpenCV (x right, y down, z forward).
+Samples: one per velodyne frame with a pose, timestamp and scan inside a window of the official train/val lists;
+windows of a sequence are clipped so that they do not overlap (start = previous end + 1, as FishBEVOD).
+Boxes: dynamic objects at the frame of their ``timestamp``; static objects in every frame whose scan has more than
+``STATIC_MIN_POINTS`` points in the box within ``STATIC_RANGE_M`` of the velodyne (FishBEVOD's test without its
+ground removal and voxel filter). ``num_lidar_pts`` = points of the raw scan inside the box.
+Decisions (datasets.md §1.2): scenes = annotation windows; channels CAM_LEFT (image_02) and CAM_RIGHT (image_03);
+category names = the 10 detection classes (the ``kitti360`` evaluation preset maps them by identity); one
+attribute per box, ``dynamic.static`` or ``dynamic.dynamic``; frames dropped by ``--subsample`` are not kept as
+sweeps; reflectance is stored unscaled; camera sample_data carry their own timestamps and the frame's pose
+(KITTI-360 has one pose per frame); the perspective cameras and the SICK are not converted.
+"""
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+import calibkit
+from calibkit.io.kitti360_calib import read_transforms
+from converters.boxes import box_parameters, count_points_in_boxes
+from converters.kitti360_source import BadInput, read_bboxes, read_poses, read_scan, read_timestamps, read_windows
+from converters.nuscenes_store import (attribute_rows, category_rows, link_chain, log_and_map, pose_record, token,
+                                       yaw_quaternion)
+from converters.sensor_files import place_image, write_lidar
+from converters.work import Options, SceneResult, ScenePlan
+
+DATASET = "kitti360"
+FLU_FROM_FRD = np.diag([1.0, -1.0, -1.0, 1.0])
+CLASSES = ("car", "truck", "trailer", "bus", "bicycle", "motorcycle", "pedestrian", "pole", "object", "traffic_sign")
+# C6: kittiId (XML semanticId) -> (KITTI-360 label, detection class). The one label table of the converter.
+LABELS = {
+    13: ("car", "car"), 36: ("unknown vehicle", "car"), 14: ("truck", "truck"), 15: ("trailer", "trailer"),
+    16: ("caravan", "trailer"), 34: ("bus", "bus"), 33: ("train", "bus"), 18: ("bicycle", "bicycle"),
+    17: ("motorcycle", "motorcycle"), 19: ("person", "pedestrian"), 20: ("rider", "pedestrian"), 21: ("pole", "pole"),
+    22: ("smallpole", "pole"), 26: ("trash bin", "object"), 28: ("box", "object"), 27: ("vending machine", "object"),
+    25: ("lamp", "object"), 6: ("gate", "object"), 37: ("unknown object", "object"),
+    24: ("traffic sign", "traffic_sign"),
+}
+# Static boxes need more than this many scan points (FishBEVOD, datasets.md §2.12); other labels: DEFAULT.
+STATIC_MIN_POINTS = {"traffic sign": 1, "lamp": 1, "smallpole": 1, "trash bin": 2, "box": 2, "person": 2, "rider": 2,
+                     "motorcycle": 2, "bicycle": 2}
+STATIC_MIN_POINTS_DEFAULT = 3
+STATIC_RANGE_M = 120.0
+ATTRIBUTES = ("dynamic.static", "dynamic.dynamic", "category.stuff", "category.instance")  # FishBEVOD vocabulary
+VISIBILITY_TOKEN = "4"   # KITTI-360 has no visibility annotation; FishBEVOD's constant [inferred]
+SPLIT_NAMES = {"train": "kitti360_train", "val": "kitti360_val"}
+LIDAR = "LIDAR_TOP"
+# channel -> KITTI-360 camera: image_02 looks left, image_03 right (datasets.md §2.3).
+FISHEYES = {"CAM_LEFT": "image_02", "CAM_RIGHT": "image_03"}
+
+
+@dataclass(frozen=True)
+class Calibration:
+    ego_from_velo: np.ndarray             # (4, 4) T_ego(FLU)<-velodyne
+    ego_from_camera: dict                 # channel -> (4, 4)
+    cameras: dict                         # channel -> calibkit camera
+
+
+@functools.lru_cache(maxsize=4)
+def load_calibration(root: Path) -> Calibration:
+    folder = root / "calibration"
+    to_pose = read_transforms(folder / "calib_cam_to_pose.txt")
+    velo_from_cam0 = read_transforms(folder / "calib_cam_to_velo.txt")[""]
+    missing = [n for n in ("image_00", *FISHEYES.values()) if n not in to_pose]
+    if missing:
+        raise BadInput(f"{folder / 'calib_cam_to_pose.txt'}: field {missing[0]!r} missing")
+    pose_from_velo = to_pose["image_00"] @ np.linalg.inv(velo_from_cam0)
+    cameras = {ch: calibkit.load_camera(folder / f"{name}.yaml", tangential=False) for ch, name in FISHEYES.items()}
+    return Calibration(ego_from_velo=FLU_FROM_FRD @ pose_from_velo,
+                       ego_from_camera={ch: FLU_FROM_FRD @ to_pose[name] for ch, name in FISHEYES.items()},
+                       cameras=cameras)
+
+
+@dataclass(frozen=True)
+class SequenceData:
+    poses: dict                 # frame -> T_world<-pose
+    lidar_stamps: list          # µs per frame (None = dropped)
+    camera_stamps: dict         # channel -> list
+    objects: tuple              # XmlObject, class known
+
+
+def sequence_dir(root: Path, kind: str, sequence: str) -> Path:
+    return root / kind / sequence
+
+
+@functools.lru_cache(maxsize=2)
+def load_sequence(root: Path, sequence: str) -> SequenceData:
+    velo = sequence_dir(root, "data_3d_raw", sequence) / "velodyne_points"
+    lidar_stamps = read_timestamps(velo / "timestamps.txt")
+    scans = sorted(p.name for p in (velo / "data").glob("*.bin")) if (velo / "data").is_dir() else []
+    if scans and int(scans[-1][:-4]) >= len(lidar_stamps):
+        raise BadInput(f"{velo / 'timestamps.txt'}: {len(lidar_stamps)} timestamps but scan {scans[-1]} exists "
+                       "(mismatched timestamp count)")
+    camera_stamps = {}
+    for channel, name in FISHEYES.items():
+        path = sequence_dir(root, "data_2d_raw", sequence) / name / "timestamps.txt"
+        camera_stamps[channel] = read_timestamps(path)
+        if len(camera_stamps[channel]) != len(lidar_stamps):
+            raise BadInput(f"{path}: {len(camera_stamps[channel])} timestamps, the velodyne has {len(lidar_stamps)}"
+                           " (mismatched timestamp count)")
+    xml = root / "data_3d_bboxes" / "train" / f"{sequence}.xml"
+    objects = []
+    for obj in read_bboxes(xml):
+        if obj.kitti_id not in LABELS:
+            continue
+        size = box_parameters(obj.transform)[1]
+        if not np.all(size > 0):
+            raise BadInput(f"{xml}: object semanticId {obj.kitti_id} instanceId {obj.instance_id} timestamp "
+                           f"{obj.timestamp}: field 'transform': non-positive box size {np.round(size, 6).tolist()}")
+        objects.append(obj)
+    return SequenceData(read_poses(sequence_dir(root, "data_poses", sequence) / "poses.txt"), lidar_stamps,
+                        camera_stamps, tuple(objects))
+
+
+def plan_scenes(root: Path, subsample: int = 1) -> list[ScenePlan]:
+    """Scenes (one per clipped annotation window) with their frames; training scenes keep every ``subsample``-th
+    frame starting with the first (C7), validation scenes all."""
+    windows = sorted(read_windows(root), key=lambda w: (w.sequence, w.start, w.end))
+    plans, last_end = [], {}
+    for window in windows:
+        start = max(window.start, last_end.get(window.sequence, -1) + 1)
+        last_end[window.sequence] = max(window.end, last_end.get(window.sequence, -1))
+        if start > window.end:
+            continue
+        data = load_sequence(root, window.sequence)
+        frames = [f for f in range(start, window.end + 1)
+                  if f in data.poses and f < len(data.lidar_stamps) and data.lidar_stamps[f] is not None]
+        if window.split == "train":
+            frames = frames[::subsample]
+        if frames:
+            number = window.sequence.split("_")[-2]
+            plans.append(ScenePlan(f"kitti360-{number}-{start:010d}-{window.end:010d}", SPLIT_NAMES[window.split],
+                                   window.sequence, tuple(frames)))
+    return plans
+
+
+def shared_tables(root: Path) -> dict:
+    calibration = load_calibration(root)
+    sensors = [{"token": token("sensor", DATASET, LIDAR), "channel": LIDAR, "modality": "lidar"}]
+    calibrated = [dict(token=token("calibrated_sensor", DATASET, LIDAR), sensor_token=sensors[0]["token"],
+                       camera_intrinsic=[], **pose_record(calibration.ego_from_velo))]
+    for channel, camera in calibration.cameras.items():
+        sensors.append({"token": token("sensor", DATASET, channel), "channel": channel, "modality": "camera"})
+        intrinsic = [[camera.gamma1, 0.0, camera.u0], [0.0, camera.gamma2, camera.v0], [0.0, 0.0, 1.0]]
+        calibrated.append(dict(token=token("calibrated_sensor", DATASET, channel), sensor_token=sensors[-1]["token"],
+                               camera_intrinsic=intrinsic, camera_model=camera_model(camera),
+                               **pose_record(calibration.ego_from_camera[channel])))
+    return {"sensor": sensors, "calibrated_sensor": calibrated, "category": category_rows(CLASSES),
+            "attribute": attribute_rows(ATTRIBUTES)}
+
+
+def camera_model(camera) -> dict:
+    """C3 record: calibkit's dictionary (``model``, ``width``, ``height``, ``parameters``) plus ``type`` = model."""
+    document = camera.to_dict()
+    return {"type": document["model"], **document}
+
+
+def lidar_filename(sequence: str, frame: int) -> str:
+    return f"samples/{LIDAR}/{sequence}__{LIDAR}__{frame:010d}.pcd.bin"
+
+
+def frame_boxes(data: SequenceData, frame: int, scan: np.ndarray, world_from_velo: np.ndarray):
+    """(object, num_lidar_pts) of the boxes assigned to ``frame``."""
+    velo_from_world = np.linalg.inv(world_from_velo)
+    candidates = [o for o in data.objects if o.timestamp in (frame, -1)]
+    in_velo = np.array([velo_from_world @ o.transform for o in candidates]).reshape(-1, 4, 4)
+    counts = count_points_in_boxes(scan[:, :3], in_velo)
+    out = []
+    for obj, transform, count in zip(candidates, in_velo, counts):
+        if obj.timestamp == -1:
+            label = LABELS[obj.kitti_id][0]
+            if np.linalg.norm(transform[:3, 3]) > STATIC_RANGE_M or \
+                    count <= STATIC_MIN_POINTS.get(label, STATIC_MIN_POINTS_DEFAULT):
+                continue
+        out.append((obj, int(count)))
+    return out
+
+
+def convert_scene(root: Path, out: Path, plan: ScenePlan, options: Options) -> SceneResult:
+    """Write the scene's sensor files under ``out`` and return its table rows (the fragment)."""
+    data = load_sequence(root, plan.source)
+    calibration = load_calibration(root)
+    result = SceneResult(tables={name: [] for name in ("sample", "sample_data", "ego_pose", "sample_annotation",
+                                                       "instance", "scene", "log", "map")})
+    result.tables.update(shared_tables(root))
+    log, map_record = log_and_map(plan.source, "annieway", plan.source[:10], "karlsruhe")
+    result.tables["log"].append(log)
+    result.tables["map"].append(map_record)
+    scene_token = token("scene", DATASET, plan.name)
+    velo_dir = sequence_dir(root, "data_3d_raw", plan.source) / "velodyne_points" / "data"
+    chains: dict[str, list] = {channel: [] for channel in (LIDAR, *FISHEYES)}
+    instances: dict[tuple[int, int], list] = {}
+    samples = []
+    for frame in plan.frames:
+        try:
+            scan = read_scan(velo_dir / f"{frame:010d}.bin")
+            images = {}
+            for channel, name in FISHEYES.items():
+                if data.camera_stamps[channel][frame] is None:
+                    raise BadInput(f"{sequence_dir(root, 'data_2d_raw', plan.source) / name / 'timestamps.txt'}:"
+                                   f"{frame + 1}: empty timestamp for an image of a posed frame")
+                images[channel] = sequence_dir(root, "data_2d_raw", plan.source) / name / "data_rgb" / \
+                    f"{frame:010d}.png"
+                if not images[channel].is_file():
+                    raise BadInput(f"{images[channel]}: missing image")
+        except BadInput as error:
+            if not options.skip_bad:
+                raise
+            result.skipped.append({"scene": plan.name, "frame": frame, "error": str(error)})
+            continue
+        sample_token = token("sample", DATASET, plan.source, frame)
+        stamp = data.lidar_stamps[frame]
+        samples.append({"token": sample_token, "timestamp": stamp, "scene_token": scene_token})
+        world_from_ego = data.poses[frame] @ FLU_FROM_FRD
+        readings = [(LIDAR, stamp, lidar_filename(plan.source, frame), "pcd", 0, 0)]
+        for channel, source in images.items():
+            camera = calibration.cameras[channel]
+            readings.append((channel, data.camera_stamps[channel][frame],
+                             f"samples/{channel}/{plan.source}__{channel}__{frame:010d}.png", "png", camera.width,
+                             camera.height))
+            place_image(source, out / readings[-1][2], options.images)
+        write_lidar(scan, out / readings[0][2])
+        for channel, time_us, filename, fileformat, width, height in readings:
+            pose_token = token("ego_pose", DATASET, plan.source, frame, channel)
+            result.tables["ego_pose"].append({"token": pose_token, "timestamp": time_us, **pose_record(world_from_ego)})
+            chains[channel].append({
+                "token": token("sample_data", DATASET, plan.source, frame, channel), "sample_token": sample_token,
+                "ego_pose_token": pose_token, "calibrated_sensor_token": token("calibrated_sensor", DATASET, channel),
+                "filename": filename, "fileformat": fileformat, "width": width, "height": height,
+                "timestamp": time_us, "is_key_frame": True})
+        world_from_velo = data.poses[frame] @ np.linalg.inv(FLU_FROM_FRD) @ calibration.ego_from_velo
+        for obj, count in frame_boxes(data, frame, scan, world_from_velo):
+            instances.setdefault((obj.kitti_id, obj.instance_id), []).append((sample_token, obj, count))
+    link_chain(samples)
+    for rows in chains.values():
+        link_chain(rows)
+        result.tables["sample_data"].extend(rows)
+    result.tables["sample"] = samples
+    for (kitti_id, instance_id), boxes in sorted(instances.items()):
+        instance_token = token("instance", DATASET, plan.name, kitti_id, instance_id)
+        rows = []
+        for sample_token, obj, count in boxes:
+            centre, (length, width, height), yaw = box_parameters(obj.transform)
+            rows.append({"token": token("sample_annotation", DATASET, plan.name, kitti_id, instance_id, sample_token),
+                         "sample_token": sample_token, "instance_token": instance_token,
+                         "attribute_tokens": [token("attribute", ATTRIBUTES[int(obj.timestamp >= 0)])],
+                         "visibility_token": VISIBILITY_TOKEN, "translation": [float(v) for v in centre],
+                         "size": [float(width), float(length), float(height)], "rotation": yaw_quaternion(yaw),
+                         "num_lidar_pts": count, "num_radar_pts": 0})
+        link_chain(rows)
+        result.tables["sample_annotation"].extend(rows)
+        result.tables["instance"].append({"token": instance_token,
+                                          "category_token": token("category", LABELS[kitti_id][1]),
+                                          "nbr_annotations": len(rows), "first_annotation_token": rows[0]["token"],
+                                          "last_annotation_token": rows[-1]["token"]})
+    if samples:
+        result.tables["scene"].append({
+            "token": scene_token, "name": plan.name, "log_token": log["token"], "nbr_samples": len(samples),
+            "description": f"Sequence {plan.source} frames {plan.frames[0]}-{plan.frames[-1]}",
+            "first_sample_token": samples[0]["token"], "last_sample_token": samples[-1]["token"]})
+    return result

@@ -1,0 +1,43 @@
+"""The unit of conversion work shared by the dataset converters: a planned scene, the options and the result."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from calibkit.cli_support import UserError
+
+IMAGE_MODES = ("link", "copy")
+
+
+class BadInput(UserError):
+    """Malformed or inconsistent source data; the message names the file (and line or field)."""
+
+
+@dataclass(frozen=True)
+class ScenePlan:
+    name: str                  # store scene name, unique and stable (sort key of the plan)
+    split: str                 # store split name (datasets.md C4)
+    source: str                # dataset-specific source unit (KITTI-360 sequence, Fisheye3DOD scene folder, ...)
+    frames: tuple              # frame keys in time order
+
+
+@dataclass(frozen=True)
+class Options:
+    images: str = "link"       # one of IMAGE_MODES
+    skip_bad: bool = False
+    calibration: Path | None = None   # camera calibration file replacing a dataset's default model (Dur360BEV)
+
+
+@dataclass
+class SceneResult:
+    tables: dict               # table name -> rows of this scene (shared records included)
+    skipped: list = field(default_factory=list)   # {"scene", "frame", "error"} of skipped bad input
+
+
+def read_text(path: Path) -> str:
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise BadInput(f"{path}: missing") from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise BadInput(f"{path}: unreadable ({error})") from None

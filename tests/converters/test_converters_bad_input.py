@@ -1,0 +1,130 @@
+"""Bad KITTI-360 input: one-line message naming the file, exit code 2, nothing half-written; ``--skip-bad`` lists it."""
+from __future__ import annotations
+
+import json
+import re
+import shutil
+from pathlib import Path
+
+import pytest
+
+from converters.cli import main as convertkit
+
+SEQUENCE = "2013_05_28_drive_0000_sync"
+SCAN = f"data_3d_raw/{SEQUENCE}/velodyne_points/data/0000000002.bin"
+
+
+def truncate(path: Path) -> None:
+    path.write_bytes(path.read_bytes()[:-6])
+
+
+def zero_size(path: Path) -> None:
+    """Zero length (first column of the transform) of the first car."""
+    text = path.read_text()
+    match = re.search(r"<semanticId>13</semanticId>.*?<transform[^>]*>.*?<data>([^<]*)</data>", text, re.S)
+    values = match.group(1).split()
+    for index in (0, 4, 8):
+        values[index] = "0.00000000e+00"
+    path.write_text(text[:match.start(1)] + " ".join(values) + text[match.end(1):])
+
+
+def drop_last_line(path: Path) -> None:
+    path.write_text("".join(path.read_text().splitlines(keepends=True)[:-1]))
+
+
+CASES = {
+    "missing scan": (SCAN, lambda p: p.unlink(), "missing scan"),
+    "truncated scan": (SCAN, truncate, "truncated scan"),
+    "missing image": (f"data_2d_raw/{SEQUENCE}/image_03/data_rgb/0000000001.png", lambda p: p.unlink(),
+                      "missing image"),
+    "corrupt yaml": ("calibration/image_02.yaml", lambda p: p.write_text("%YAML:1.0\nmodel_type: [MEI\n"), ""),
+    "corrupt xml": (f"data_3d_bboxes/train/{SEQUENCE}.xml", lambda p: p.write_text(p.read_text()[:5000]),
+                    "corrupt XML"),
+    "mismatched timestamps": (f"data_2d_raw/{SEQUENCE}/image_02/timestamps.txt", drop_last_line,
+                              "mismatched timestamp count"),
+    "non-positive box size": (f"data_3d_bboxes/train/{SEQUENCE}.xml", zero_size, "non-positive box size"),
+    "bad pose line": (f"data_poses/{SEQUENCE}/poses.txt", lambda p: p.write_text(p.read_text() + "7 1 2 3\n"),
+                      "expected a frame number and 12 finite numbers"),
+}
+
+
+@pytest.fixture
+def replica_copy(kitti360_replica, tmp_path) -> Path:
+    root = tmp_path / "source"
+    shutil.copytree(kitti360_replica, root)
+    return root
+
+
+@pytest.mark.parametrize("case", CASES, ids=list(CASES))
+def test_bad_input_stops_with_one_line_naming_the_file(case, replica_copy, tmp_path, capsys):
+    relative, damage, words = CASES[case]
+    damage(replica_copy / relative)
+    out = tmp_path / "store"
+    assert convertkit(["kitti360", str(replica_copy), str(out), "--quiet"]) == 2
+    message = capsys.readouterr().err.strip()
+    assert len(message.splitlines()) == 1 and "Traceback" not in message
+    assert str(replica_copy / relative) in message and words in message
+    assert not (out / "v1.0-kitti360").exists()
+
+
+def test_skip_bad_skips_the_frame_and_reports_it(replica_copy, tmp_path):
+    truncate(replica_copy / SCAN)
+    out = tmp_path / "store"
+    assert convertkit(["kitti360", str(replica_copy), str(out), "--quiet", "--skip-bad"]) == 0
+    report = json.loads((out / "conversion_report.json").read_text())
+    assert report["samples"] == 3
+    assert len(report["skipped"]) == 1 and report["skipped"][0]["frame"] == 2
+    assert str(replica_copy / SCAN) in report["skipped"][0]["error"]
+    samples = json.loads((out / "v1.0-kitti360" / "sample.json").read_text())
+    assert len(samples) == 3
+
+
+def test_output_inside_the_source_is_refused(kitti360_replica, capsys):
+    assert convertkit(["kitti360", str(kitti360_replica), str(kitti360_replica / "store"), "--quiet"]) == 2
+    assert "outside the source" in capsys.readouterr().err
+    assert not (kitti360_replica / "store").exists()
+
+
+def drop_first_line(path: Path) -> None:
+    path.write_text("".join(path.read_text().splitlines(keepends=True)[1:]))
+
+
+def first_file(root: Path, pattern: str) -> Path:
+    return sorted(root.glob(pattern))[0]
+
+
+def zero_label_size(path: Path) -> None:
+    labels = json.loads(path.read_text())
+    labels[0]["bounding_box"][3] = 0.0
+    path.write_text(json.dumps(labels))
+
+
+def pickle_only(path: Path) -> None:
+    """The shipped layout: only metadata/dataset_indices.pkl (the converter must not unpickle it)."""
+    path.with_suffix(".pkl").write_bytes(b"\x80\x04N.")
+    path.unlink()
+
+
+OTHER_CASES = {
+    "fisheye3dod image without a pose": ("fisheye3dod", "*/*/fisheye_camera_left/sensor_metadata.txt", drop_first_line,
+                                         "no pose of frame"),
+    "fisheye3dod truncated scan": ("fisheye3dod", "*/*/lidar/*.bin", truncate, "truncated scan"),
+    "fisheye3dod corrupt label": ("fisheye3dod", "*/*/label_3d/*.json", lambda p: p.write_text("[{"), "corrupt JSON"),
+    "fisheye3dod non-positive size": ("fisheye3dod", "*/*/label_3d/*.json", zero_label_size, "non-positive box size"),
+    "dur360bev mismatched timestamps": ("dur360bev", "oxts/timestamps.txt", drop_last_line,
+                                        "mismatched timestamp count"),
+    "dur360bev truncated scan": ("dur360bev", "ouster_points/data/*.bin", truncate, "truncated scan"),
+    "dur360bev pickled split only": ("dur360bev", "metadata/dataset_indices.json", pickle_only, "does not unpickle"),
+}
+
+
+@pytest.mark.parametrize("case", OTHER_CASES, ids=list(OTHER_CASES))
+def test_bad_input_of_the_other_datasets(case, request, tmp_path, capsys):
+    dataset, pattern, damage, words = OTHER_CASES[case]
+    root = tmp_path / "source"
+    shutil.copytree(request.getfixturevalue(f"{dataset}_replica"), root)
+    path = first_file(root, pattern)
+    damage(path)
+    assert convertkit([dataset, str(root), str(tmp_path / "store"), "--quiet"]) == 2
+    message = capsys.readouterr().err.strip()
+    assert len(message.splitlines()) == 1 and words in message and str(path) in message, message
