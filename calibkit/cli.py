@@ -7,8 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-from calibkit.cli_support import ArgumentParser, UserError, atomic_write_bytes, run_cli
+from calibkit.cli_support import ArgumentParser, UserError, atomic_write_bytes, parse_pattern, run_cli
 from calibkit.extrinsics.commands import add_commands as add_extrinsics_commands
+from calibkit.fit.commands import add_commands as add_fit_commands
 from calibkit.io import load_camera, save_camera
 
 MODEL_CHOICES = ("mei", "ocam", "kb", "ds", "eucm", "pinhole")
@@ -74,22 +75,12 @@ def _convert_model(args) -> None:
     print(f"wrote {args.out}")
 
 
-def _pattern(text: str) -> tuple[int, int]:
-    try:
-        cols, rows = (int(part) for part in text.lower().split("x"))
-    except ValueError:
-        raise UserError(f"--pattern: expected COLSxROWS inner corners such as 9x6, got {text!r}") from None
-    if cols < 2 or rows < 2:
-        raise UserError(f"--pattern: a board needs at least 2x2 inner corners, got {text!r}")
-    return cols, rows
-
-
 def _synth_board(args) -> None:
     from converters.synth.board import write_board_set
 
     if args.views < 1 or args.square <= 0:
         raise UserError("--views must be at least 1 and --square positive")
-    write_board_set(args.file, Path(args.out), args.views, _pattern(args.pattern), args.square, args.seed,
+    write_board_set(args.file, Path(args.out), args.views, parse_pattern(args.pattern), args.square, args.seed,
                     dual_fisheye=args.dual_fisheye)
     print(f"wrote {args.views} board views and synthetic_ground_truth.json to {args.out}")
 
@@ -127,6 +118,7 @@ def build_parser() -> ArgumentParser:
     sub.add_argument("--seed", type=int, default=0, help="random seed (same seed, same bytes)")
     sub.add_argument("--dual-fisheye", action="store_true",
                      help="Dur360BEV-style 2:1 frames holding two back-to-back lenses, each half rotated by 90 deg")
+    add_fit_commands(commands)
     add_extrinsics_commands(commands)
     return parser
 

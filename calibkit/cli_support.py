@@ -37,6 +37,17 @@ class ArgumentParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
+def parse_pattern(text: str) -> tuple[int, int]:
+    """``--pattern COLSxROWS`` (inner corners, OpenCV's convention) -> ``(cols, rows)``."""
+    try:
+        cols, rows = (int(part) for part in text.lower().split("x"))
+    except ValueError:
+        raise UserError(f"--pattern: expected COLSxROWS inner corners such as 9x6, got {text!r}") from None
+    if cols < 2 or rows < 2:
+        raise UserError(f"--pattern: a board needs at least 2x2 inner corners, got {text!r}")
+    return cols, rows
+
+
 def _default_file_mode() -> int:
     """The mode a plainly created file gets (0666 less the process umask); mkstemp itself uses 0600."""
     mask = os.umask(0)

@@ -1,1 +1,1 @@
-"""Intrinsic calibration from planar-target corners (OCam first; MEI to follow)."""
+"""Intrinsic calibration from planar-target corners: OCam and MEI fits, corner detection, dual-fisheye rigs."""

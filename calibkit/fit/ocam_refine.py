@@ -29,6 +29,7 @@ class OCamFit:
     parameter_std: np.ndarray
     correlation: np.ndarray
     sigma0_px: float
+    converged: bool = True  # the pixel-residual stage met a tolerance (not just the evaluation limit)
 
 
 RADIUS_UNIT = 500.0  # px: polynomial coefficients are optimised as a_i * RADIUS_UNIT^i, all of similar size
@@ -126,4 +127,5 @@ def refine_ocam(initial: OCam, rotations, translations, board: np.ndarray, pixel
     return OCamFit(camera=camera, rotations=list(Rotation.from_rotvec(fitted_poses[:, :3]).as_matrix()),
                    translations=list(fitted_poses[:, 3:]), rms_px=float(np.sqrt(np.mean(squared))),
                    per_view_rms_px=np.sqrt(np.mean(squared, axis=1)), parameter_names=names,
-                   parameter_std=std[:intrinsic_count], correlation=correlation, sigma0_px=sigma0)
+                   parameter_std=std[:intrinsic_count], correlation=correlation, sigma0_px=sigma0,
+                   converged=bool(pixel.status > 0))

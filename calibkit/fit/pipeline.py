@@ -1,0 +1,161 @@
+"""``fit-ocam`` / ``fit-mei`` end to end: images -> corners -> per-lens fit -> calibration files and report.
+
+Corners, residuals and poses are in each lens's upright pixels / OpenCV camera frame; dual-fisheye corners are
+mapped back to the stored frame only for the report.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+import calibkit
+from calibkit.cli_support import UserError, atomic_write_text
+from calibkit.fit.corners import board_points, detect_corners
+from calibkit.fit.images import collect_images, read_grey
+from calibkit.fit.dual import BACK_TO_BACK, LENSES, rig_from_shared_views, split_dual
+from calibkit.fit.mei import fit_mei
+from calibkit.fit.ocam import MIN_VIEWS, fit_ocam
+from calibkit.fit.report import write_report
+
+OCAM_TO_OPENCV = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # native OCam axes -> OpenCV
+OUTLIER_VIEW_FACTOR = 3.0  # a view whose RMS exceeds this multiple of the median is reported
+OUTLIER_CORNER_SIGMAS = 5.0
+
+
+@dataclasses.dataclass
+class LensResult:
+    name: str  # "camera", "front" or "rear"
+    camera: calibkit.CameraModel
+    files: list  # image file of each used view
+    pixels: np.ndarray  # (V, M, 2) detected corners, upright pixels
+    residuals: np.ndarray  # (V, M, 2) fitted minus detected
+    rms_px: float
+    per_view_rms_px: np.ndarray  # (V,)
+    parameter_names: list
+    parameter_std: np.ndarray
+    converged: bool
+    rejected: list  # (file, reason) of the images without a usable board
+    methods: list  # detection method of each used view
+
+    @property
+    def outlier_views(self) -> list:
+        limit = OUTLIER_VIEW_FACTOR * float(np.median(self.per_view_rms_px))
+        return [f for f, rms in zip(self.files, self.per_view_rms_px) if rms > limit]
+
+    @property
+    def outlier_corners(self) -> list:
+        """(file, corner index) of residuals beyond OUTLIER_CORNER_SIGMAS robust standard deviations."""
+        norm = np.linalg.norm(self.residuals, axis=-1)
+        sigma = 1.4826 * float(np.median(norm)) / 1.1774  # median of a 2-D Rayleigh is 1.1774 sigma
+        views, corners = np.nonzero(norm > OUTLIER_CORNER_SIGMAS * max(sigma, 1e-9))
+        return [(self.files[v], int(c)) for v, c in zip(views, corners)]
+
+
+def detect_all(files, pattern, dual: bool, fov_deg: float, progress: bool = True):
+    """Per lens, a list of (file, Detection); and the upright lens size (W, H)."""
+    detections = {lens: [] for lens in (LENSES if dual else ("camera",))}
+    size = approx = None
+    for path in tqdm(files, desc="corners", unit="image", disable=not progress):
+        grey = read_grey(path, size)
+        if size is None:
+            size = (grey.shape[1], grey.shape[0])
+        halves = split_dual(grey) if dual else {"camera": grey}
+        if approx is None:
+            height, width = next(iter(halves.values())).shape
+            approx = calibkit.OCam.equidistant(width, height, fov_deg)
+        for lens, image in halves.items():
+            detections[lens].append((path, detect_corners(image, pattern, approx)))
+    return detections, (approx.width, approx.height)
+
+
+def _ocam_residuals(fit, board, pixels):
+    points = np.einsum("vij,mj->vmi", np.array(fit.rotations), board) + np.array(fit.translations)[:, None]
+    uv, _ = fit.camera.project(points @ OCAM_TO_OPENCV.T)
+    return uv - pixels
+
+
+def fit_lens(name, model, detections, board, size, order, fov_deg) -> LensResult:
+    """Fit ``model`` ("ocam" or "mei") to the accepted detections of one lens."""
+    used = [(path, d) for path, d in detections if d.corners is not None]
+    rejected = [(path, d.reason) for path, d in detections if d.corners is None]
+    if len(used) < MIN_VIEWS:
+        raise UserError(f"{name}: {len(used)} usable board views found in {len(detections)} images, at least "
+                        f"{MIN_VIEWS} are needed")
+    pixels = np.array([d.corners for _, d in used])
+    width, height = size
+    if model == "ocam":
+        fit = fit_ocam(board, pixels, width, height, order=order)
+        camera = _full_range_invpol(fit.camera, fov_deg, pixels)
+        residuals = _ocam_residuals(fit, board, pixels)
+        names, std, converged = fit.parameter_names, fit.parameter_std, fit.converged
+    else:
+        fit = fit_mei(board, pixels, width, height)
+        camera, residuals = fit.camera, fit.residuals
+        names, std, converged = fit.parameter_names, fit.parameter_std, fit.converged
+    squared = np.sum(residuals ** 2, axis=-1)
+    return LensResult(name, camera, [p for p, _ in used], pixels, residuals, float(np.sqrt(squared.mean())),
+                      np.sqrt(squared.mean(1)), list(names), np.asarray(std), bool(converged), rejected,
+                      [d.method for _, d in used])
+
+
+def _full_range_invpol(camera: calibkit.OCam, fov_deg: float, pixels) -> calibkit.OCam:
+    """Refit ``invpol`` up to the lens's nominal half field of view (or the observed radius, if larger)."""
+    x, y = camera._sensor_from_pixel(pixels[..., 0], pixels[..., 1])
+    observed = float(np.max(np.hypot(x, y)))
+    theta = np.radians(fov_deg / 2)
+    edge, valid = camera.project(np.array([np.sin(theta), 0.0, np.cos(theta)]))
+    nominal = 0.0
+    if valid:
+        ex, ey = camera._sensor_from_pixel(edge[0], edge[1])
+        nominal = float(np.hypot(ex, ey))
+    return camera.with_fitted_invpol(rho_limit=min(max(observed * 1.05, nominal), camera.rho_max))
+
+
+def write_outputs(out: Path, model: str, results: list[LensResult], rig: dict | None) -> None:
+    """Calibration files: calib_results[_LENS].txt (OCam), camera[_LENS].json, rig.json (dual)."""
+    for result in results:
+        suffix = "" if result.name == "camera" else f"_{result.name}"
+        if model == "ocam":
+            result.camera.save(out / f"calib_results{suffix}.txt")
+        result.camera.save(out / f"camera{suffix}.json")
+    if rig is not None:
+        atomic_write_text(out / "rig.json", json.dumps(rig, indent=2) + "\n")
+
+
+def estimate_rig(results: dict, detections: dict, board, pattern) -> dict:
+    """rig.json content: front_from_rear from boards seen whole by both lenses, else the nominal layout."""
+    cameras = {lens: results[lens].camera for lens in LENSES}
+    shared = [(f.corners, r.corners) for (_, f), (_, r) in zip(detections["front"], detections["rear"])
+              if f.corners is not None and r.corners is not None]
+    document = {"frame": "front_from_rear maps rear-lens camera points (OpenCV axes) into the front lens's frame",
+                "views_seen_by_both": len(shared)}
+    if (pattern[0] + pattern[1]) % 2 == 0 and shared:
+        reason = "the board is symmetric under a half turn, so shared views cannot be matched corner to corner"
+    elif shared:
+        matrix, spread = rig_from_shared_views(cameras, board, shared)
+        document.update(source="boards seen by both lenses", front_from_rear=matrix.tolist(),
+                        rotation_spread_deg=[float(s) for s in spread])
+        return document
+    else:
+        reason = "no board was seen whole by both lenses"
+    document.update(source=f"nominal back-to-back lenses ({reason})", front_from_rear=BACK_TO_BACK.tolist())
+    return document
+
+
+def run(paths, pattern, square: float, model: str = "ocam", dual: bool = False, fov_deg: float = 200.0,
+        order: int = 4, out: Path = Path("calibration"), progress: bool = True) -> list[LensResult]:
+    """Calibrate the lens (or both lenses of a dual-fisheye camera) from checkerboard images into ``out``."""
+    out = Path(out)
+    files = collect_images(paths)
+    board = board_points(pattern, square)
+    detections, size = detect_all(files, pattern, dual, fov_deg, progress)
+    results = {lens: fit_lens(lens, model, found, board, size, order, fov_deg) for lens, found in detections.items()}
+    rig = estimate_rig(results, detections, board, pattern) if dual else None
+    out.mkdir(parents=True, exist_ok=True)
+    write_outputs(out, model, list(results.values()), rig)
+    write_report(out, model, list(results.values()), rig)
+    return list(results.values())
