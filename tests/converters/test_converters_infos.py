@@ -1,6 +1,7 @@
 """``convertkit infos --format mmdet3d``: LiDAR-frame boxes equal the simulator's ground truth."""
 from __future__ import annotations
 
+import io
 import json
 import pickle
 
@@ -11,14 +12,26 @@ from converters.cli import main as convertkit
 VERSION = "v1.0-fisheye3dod"
 
 
+class PlainDataUnpickler(pickle.Unpickler):
+    """Loads plain containers, numbers, strings and numpy values only: any other class or function reference is
+    refused, which also shows the info files need no code of ours to load."""
+
+    ALLOWED = {("numpy._core.multiarray", "scalar"), ("numpy._core.multiarray", "_reconstruct"),
+               ("numpy", "dtype"), ("numpy", "ndarray")}
+
+    def find_class(self, module, name):
+        if (module, name) not in self.ALLOWED:
+            raise pickle.UnpicklingError(f"the info file references {module}.{name}")
+        return super().find_class(module, name)
+
+
 def test_mmdet3d_infos_hold_the_ground_truth_boxes(fisheye3dod_replica, fisheye3dod_store, tmp_path):
     assert convertkit(["infos", str(fisheye3dod_store), "--format", "mmdet3d", "--out", str(tmp_path)]) == 0
     truth = json.loads((fisheye3dod_replica / "synthetic_ground_truth.json").read_text())
     frames = {f["frame_id"]: f for f in truth["frames"]}
     seen = 0
     for split in ("fisheye3dod_train", "fisheye3dod_val"):
-        # our own output, just written: the only pickle this project ever loads
-        document = pickle.loads((tmp_path / f"{VERSION}_infos_{split}.pkl").read_bytes())
+        document = PlainDataUnpickler(io.BytesIO((tmp_path / f"{VERSION}_infos_{split}.pkl").read_bytes())).load()
         classes = document["metainfo"]["classes"]
         for info in document["data_list"]:
             assert (fisheye3dod_store / info["lidar_points"]["lidar_path"]).is_file()
