@@ -26,7 +26,7 @@ $(ORACLE_STAMP):
 	@touch $@
 
 demo: setup
-	$(VENV)/bin/python -m calibkit.demo --out demo-output
+	$(VENV)/bin/python -m fusion.demo --out demo-output
 
 test: setup oracle
 	$(VENV)/bin/python -m pytest -q
