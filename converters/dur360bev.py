@@ -29,7 +29,7 @@ from converters.kitti360_source import read_timestamps
 from converters.nuscenes_store import (attribute_rows, category_rows, link_chain, log_and_map, orthonormal,
                                        pose_record, token)
 from converters.sensor_files import write_lidar
-from converters.work import BadInput, Options, SceneResult, ScenePlan, read_text
+from converters.work import BadInput, Options, SceneResult, ScenePlan, read_scan_records, read_text
 
 DATASET = "dur360bev"
 CLASSES = ("car", "cyclist", "pedestrian")
@@ -130,13 +130,7 @@ def hemispheres(path: Path) -> dict[str, np.ndarray]:
 
 def read_points(path: Path) -> np.ndarray:
     """Ouster cloud -> (N, 5) x, y, z, intensity, ring of the points with a return (range > 0)."""
-    try:
-        data = path.read_bytes()
-    except OSError:
-        raise BadInput(f"{path}: missing scan") from None
-    if len(data) % (4 * OUSTER_FIELDS):
-        raise BadInput(f"{path}: truncated scan ({len(data)} bytes, not a multiple of {4 * OUSTER_FIELDS})")
-    cloud = np.frombuffer(data, dtype="<f4").reshape(-1, OUSTER_FIELDS)
+    cloud = read_scan_records(path, OUSTER_FIELDS)
     return cloud[cloud[:, 8] > 0][:, [0, 1, 2, 3, 6]]
 
 

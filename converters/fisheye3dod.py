@@ -22,7 +22,7 @@ from converters.boxes import box_transform, count_points_in_boxes
 from converters.nuscenes_store import (attribute_rows, category_rows, link_chain, log_and_map, orthonormal,
                                        pose_record, token)
 from converters.sensor_files import place_image, write_lidar
-from converters.work import BadInput, Options, SceneResult, ScenePlan, read_text
+from converters.work import BadInput, Options, SceneResult, ScenePlan, read_scan_records, read_text
 
 DATASET = "fisheye3dod"
 CLASSES = ("Car", "Van", "Truck", "Bus", "Pedestrian", "Cyclist")
@@ -67,14 +67,20 @@ def read_metadata(path: Path) -> dict[int, np.ndarray]:
     return poses
 
 
-def read_image_set(root: Path, split: str) -> list[dict]:
-    path = root / "ImageSets-2hz" / f"{split}.json"
+def read_json_list(path: Path, items: str) -> list:
+    """A JSON file holding a list; corrupt JSON or another type is BadInput naming the file."""
     try:
-        entries = json.loads(read_text(path))
+        document = json.loads(read_text(path))
     except ValueError as error:
         raise BadInput(f"{path}: corrupt JSON ({error})") from None
-    if not isinstance(entries, list):
-        raise BadInput(f"{path}: expected a list of frame entries")
+    if not isinstance(document, list):
+        raise BadInput(f"{path}: expected a list of {items}")
+    return document
+
+
+def read_image_set(root: Path, split: str) -> list[dict]:
+    path = root / "ImageSets-2hz" / f"{split}.json"
+    entries = read_json_list(path, "frame entries")
     for index, entry in enumerate(entries):
         for key in ("scene_name", "vehicle_name", "frame_id"):
             if not isinstance(entry, dict) or not NAME.match(str(entry.get(key, ""))) or \
@@ -116,12 +122,7 @@ def camera_record(camera, lidar_from_camera: np.ndarray, channel: str, scene: st
 
 
 def read_labels(path: Path) -> list[dict]:
-    try:
-        labels = json.loads(read_text(path))
-    except ValueError as error:
-        raise BadInput(f"{path}: corrupt JSON ({error})") from None
-    if not isinstance(labels, list):
-        raise BadInput(f"{path}: expected a list of objects")
+    labels = read_json_list(path, "objects")
     for index, label in enumerate(labels):
         box = np.asarray(label.get("bounding_box", []) if isinstance(label, dict) else [], dtype=object)
         try:
@@ -138,13 +139,8 @@ def read_labels(path: Path) -> list[dict]:
 
 
 def read_points(path: Path) -> np.ndarray:
-    try:
-        data = path.read_bytes()
-    except OSError:
-        raise BadInput(f"{path}: missing scan") from None
-    if len(data) % 16:
-        raise BadInput(f"{path}: truncated scan ({len(data)} bytes, not a multiple of 16)")
-    return np.frombuffer(data, dtype="<f4").reshape(-1, 4)
+    """LiDAR scan ``(N, 4)`` float32 (x, y, z, intensity; LiDAR frame)."""
+    return read_scan_records(path, 4)
 
 
 def convert_scene(root: Path, out: Path, plan: ScenePlan, options: Options) -> SceneResult:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from converters.work import BadInput, read_text
+from converters.work import BadInput, read_scan_records, read_text
 
 TIMESTAMP = re.compile(r"^(\d{4}-\d{2}-\d{2})[ _tT](\d{2}):(\d{2}):(\d{2})(?:\.(\d{1,9}))?$")
 WINDOW = re.compile(r"^data_3d_semantics/train/(?P<seq>[A-Za-z0-9_]+)/static/(?P<start>\d+)_(?P<end>\d+)\.ply$")
@@ -128,15 +128,4 @@ def read_bboxes(path: Path) -> list[XmlObject]:
 
 def read_scan(path: Path) -> np.ndarray:
     """Velodyne scan ``(N, 4)`` float32 (x, y, z, reflectance; velodyne frame)."""
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise BadInput(f"{path}: missing scan") from None
-    except OSError as error:
-        raise BadInput(f"{path}: unreadable scan ({error.strerror})") from None
-    if len(data) % (4 * SCAN_FLOATS):
-        raise BadInput(f"{path}: truncated scan ({len(data)} bytes, not a multiple of {4 * SCAN_FLOATS})")
-    points = np.frombuffer(data, dtype="<f4").reshape(-1, SCAN_FLOATS)
-    if not np.all(np.isfinite(points)):
-        raise BadInput(f"{path}: scan holds non-finite values")
-    return points
+    return read_scan_records(path, SCAN_FLOATS)

@@ -4,6 +4,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from calibkit.cli_support import UserError
 
 IMAGE_MODES = ("link", "copy")
@@ -41,3 +43,20 @@ def read_text(path: Path) -> str:
         raise BadInput(f"{path}: missing") from None
     except (OSError, UnicodeDecodeError) as error:
         raise BadInput(f"{path}: unreadable ({error})") from None
+
+
+def read_scan_records(path: Path, fields: int) -> np.ndarray:
+    """A LiDAR file of little-endian float32 records -> ``(N, fields)``; missing, unreadable, truncated or
+    non-finite scans are BadInput naming the file."""
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise BadInput(f"{path}: missing scan") from None
+    except OSError as error:
+        raise BadInput(f"{path}: unreadable scan ({error.strerror})") from None
+    if len(data) % (4 * fields):
+        raise BadInput(f"{path}: truncated scan ({len(data)} bytes, not a multiple of {4 * fields})")
+    records = np.frombuffer(data, dtype="<f4").reshape(-1, fields)
+    if not np.all(np.isfinite(records)):
+        raise BadInput(f"{path}: scan holds non-finite values")
+    return records
