@@ -8,11 +8,15 @@ along (not against) their rays, and ``R`` projected onto SO(3).
 from __future__ import annotations
 
 import dataclasses
+import json
+from pathlib import Path
 
 import numpy as np
 from scipy.optimize import least_squares
 
+from calibkit.cli_support import UserError
 from calibkit.errors import CalibrationError
+from calibkit.extrinsics.problem import ExtrinsicRequest, ExtrinsicResult
 from calibkit.extrinsics.rigid import from_vector, matrix, to_vector
 
 MIN_PAIRS = 6
@@ -77,3 +81,50 @@ def fit_correspondences(bearings: np.ndarray, points: np.ndarray, initial: np.nd
     covariance = np.linalg.pinv(result.jac.T @ result.jac) * sigma2
     std = np.sqrt(np.clip(np.diag(covariance), 0, None))
     return ExtrinsicFit(transform, float(np.sqrt(np.mean(angle ** 2))), np.degrees(std[:3]), std[3:], angle)
+
+
+def read_pairs(path: str):
+    """``{"pairs": [{"pixel": [u, v], "lidar": [x, y, z]}, ...]}`` -> pixels (N, 2), points (N, 3)."""
+    try:
+        document = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise UserError(f"{path}: no such pairs file") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise UserError(f"{path}: not a readable JSON file ({error})") from None
+    pairs = document.get("pairs") if isinstance(document, dict) else None
+    if not isinstance(pairs, list):
+        raise UserError(f"{path}: pairs: expected a list of {{'pixel': [u, v], 'lidar': [x, y, z]}}")
+    pixels, points = [], []
+    for index, pair in enumerate(pairs):
+        try:
+            pixel = [float(value) for value in pair["pixel"]]
+            point = [float(value) for value in pair["lidar"]]
+        except (KeyError, TypeError, ValueError):
+            raise UserError(f"{path}: pairs[{index}]: needs numeric 'pixel' [u, v] and 'lidar' [x, y, z]") from None
+        if len(pixel) != 2 or len(point) != 3 or not np.all(np.isfinite(pixel + point)):
+            raise UserError(f"{path}: pairs[{index}]: expected 2 pixel and 3 lidar finite numbers")
+        pixels.append(pixel)
+        points.append(point)
+    return np.array(pixels).reshape(-1, 2), np.array(points).reshape(-1, 3)
+
+
+def solve(request: ExtrinsicRequest) -> list[ExtrinsicResult]:
+    """One fit per camera from its PAIRS.json (``--pairs``, in camera order)."""
+    if len(request.pairs_files) != len(request.cameras):
+        raise UserError(f"--pairs: the correspondences method needs one PAIRS.json per camera "
+                        f"({len(request.cameras)} cameras, {len(request.pairs_files)} pairs files)")
+    results = []
+    for camera, pairs_file in zip(request.cameras, request.pairs_files):
+        pixels, points = read_pairs(pairs_file)
+        bearings, valid = camera.model.unproject(pixels)
+        if not np.all(valid):
+            bad = int(np.nonzero(~np.asarray(valid))[0][0])
+            raise UserError(f"{pairs_file}: pairs[{bad}]: pixel {pixels[bad].tolist()} lies outside the camera model")
+        try:
+            fit = fit_correspondences(bearings, points, initial=camera.initial)
+        except CalibrationError as error:
+            raise UserError(f"{pairs_file}: {error}") from None
+        per_pair = [{"frame": f"pair {i}", "angle_deg": float(a)} for i, a in enumerate(fit.per_pair_angle_deg)]
+        results.append(ExtrinsicResult(fit.camera_from_lidar, fit.rotation_std_deg, fit.translation_std_m,
+                                       fit.rms_angle_deg, "deg", per_pair))
+    return results

@@ -1,0 +1,91 @@
+"""fit-extrinsics plumbing: --init, scan/image pairing, scan checks, overlays and report.html."""
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+import calibkit
+from calibkit.cli import main
+from calibkit.cli_support import UserError
+from calibkit.extrinsics.commands import parse_init
+from calibkit.extrinsics.frames import pair_frames, read_scan
+from calibkit.extrinsics.overlay import project_points
+from calibkit.extrinsics.rigid import rotation_angle_deg
+from test_calibkit_extrinsics_correspondences import observed_pairs
+
+
+def test_init_is_the_camera_pose_in_the_lidar_frame():
+    camera_from_lidar = parse_init("1.5,-0.2,0.8,-90,0,-90")
+    # a camera 1.5 m ahead looking along LiDAR +x: its optical axis z is LiDAR x, its x axis (right) is LiDAR -y
+    lidar_from_camera = np.linalg.inv(camera_from_lidar)
+    np.testing.assert_allclose(lidar_from_camera[:3, 3], [1.5, -0.2, 0.8])
+    np.testing.assert_allclose(lidar_from_camera[:3, 2], [1, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(lidar_from_camera[:3, 0], [0, -1, 0], atol=1e-12)
+    np.testing.assert_allclose(lidar_from_camera[:3, 1], [0, 0, -1], atol=1e-12)
+    with pytest.raises(UserError, match="six numbers"):
+        parse_init("1,2,3")
+
+
+def _write_scan(path, points):
+    records = np.concatenate([points, np.ones((len(points), 1))], axis=1).astype("<f4")
+    path.write_bytes(records.tobytes())
+
+
+def test_pairing_by_stem_and_scan_checks(tmp_path):
+    (tmp_path / "scans").mkdir()
+    (tmp_path / "images").mkdir()
+    for stem in ("0000000001", "0000000002"):
+        _write_scan(tmp_path / "scans" / f"{stem}.bin", np.ones((3, 3)))
+        cv2.imwrite(str(tmp_path / "images" / f"{stem}.png"), np.zeros((4, 4, 3), np.uint8))
+    frames = pair_frames([tmp_path / "scans"], [[tmp_path / "images"]])
+    assert [f.name for f in frames] == ["0000000001", "0000000002"]
+    assert frames[1].images[0].name == "0000000002.png"
+    _write_scan(tmp_path / "scans" / "0000000003.bin", np.ones((3, 3)))
+    with pytest.raises(UserError, match="0000000003.bin: no image"):
+        pair_frames([tmp_path / "scans"], [[tmp_path / "images"]])
+    _write_scan(tmp_path / "nan.bin", np.array([[1.0, np.nan, 2.0]]))
+    with pytest.raises(UserError, match="nan.bin: points: 1 of 1 records are NaN"):
+        read_scan(tmp_path / "nan.bin")
+    (tmp_path / "short.bin").write_bytes(b"\0" * 10)
+    with pytest.raises(UserError, match="short.bin: truncated"):
+        read_scan(tmp_path / "short.bin")
+
+
+def test_fit_with_frames_writes_overlays_and_report(tmp_path, capsys):
+    camera = calibkit.OCam.equidistant(400, 400, 200.0, order=6)
+    camera_file = tmp_path / "camera.json"
+    calibkit.save_camera(camera, camera_file)
+    truth = calibkit.extrinsics.rigid.from_vector(np.array([0.1, -0.2, 0.05, 0.3, -0.1, 0.2]))
+    points, pixels = observed_pairs(camera, truth, 30, 0.2, np.random.default_rng(3))
+    (tmp_path / "pairs.json").write_text(json.dumps(
+        {"pairs": [{"pixel": p.tolist(), "lidar": q.tolist()} for p, q in zip(pixels, points)]}))
+    _write_scan(tmp_path / "000010.bin", points)
+    cv2.imwrite(str(tmp_path / "000010.png"), np.full((400, 400, 3), 128, np.uint8))
+    out = tmp_path / "out"
+    assert main(["fit-extrinsics", "--camera", str(camera_file), "--pairs", str(tmp_path / "pairs.json"),
+                 "--lidar", str(tmp_path / "000010.bin"), "--images", str(tmp_path / "000010.png"),
+                 "--out", str(out)]) == 0
+    document = json.loads((out / "extrinsics.json").read_text())
+    fitted = np.array(document["cameras"][0]["camera_from_lidar"]["matrix"])
+    assert rotation_angle_deg(fitted, truth) < 0.1
+    overlay = cv2.imread(str(out / "overlay_camera_000010.png"))
+    drawn, _ = project_points(camera, fitted, points)
+    assert len(drawn) == len(points)
+    changed = np.any(overlay != 128, axis=2)
+    for u, v in np.rint(drawn).astype(int):  # every point is drawn where the fit projects it
+        assert changed[v, u]
+    assert changed.mean() < 0.05
+    report = (out / "report.html").read_text()
+    assert "overlay_camera_000010.png" in report and "Per-frame consistency" in report
+
+
+def test_rig_needs_one_image_folder_per_camera(tmp_path, capsys):
+    camera_file = tmp_path / "camera.json"
+    calibkit.save_camera(calibkit.OCam.equidistant(64, 64, 180.0, order=4), camera_file)
+    assert main(["fit-extrinsics", "--camera", str(camera_file), str(camera_file), "--lidar", str(tmp_path),
+                 "--images", str(tmp_path), "--out", str(tmp_path / "out")]) == 2
+    assert "one image folder per camera" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
