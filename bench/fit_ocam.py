@@ -3,9 +3,16 @@
 Prints the detection and optimisation times and, per lens, the held-out RMS of our OCam fit against
 ``cv2.omnidir.calibrate`` on the same corners (2/3 of the views train, 1/3 held out; each held-out view gets only
 its pose fitted), with the ratio, the true lens's held-out RMS on the same corners (the noise floor), the
-principal-point error and the largest ray error up to 101.5° (after the best roll about the axis).  Usage: ``.venv/bin/python bench/fit_ocam.py [--views 20] [--work DIR]``.
+principal-point error with its 1-sigma from the fit's covariance and the largest ray error up to 101.5° (after
+the best roll about the axis).  BLAS runs single-threaded (multi-threaded OpenBLAS spins badly on a shared
+2-core machine and then dominates the optimisation time).  Usage: ``.venv/bin/python bench/fit_ocam.py [--views 20]
+[--work DIR]``.
 """
 from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse
 import tempfile
@@ -52,7 +59,7 @@ def main() -> None:
           f"({len(files)} frames of 1280x640, target <= 30 s)")
     truth = calibkit.load_camera(work / "lens.json")
     print(f"{'lens':6} {'views':>5} {'train RMS':>10} {'held-out ours':>14} {'omnidir':>8} {'ratio':>6} "
-          f"{'true lens':>9} {'ours/true':>9} {'pp err px':>9} {'ray err deg':>11}")
+          f"{'true lens':>9} {'ours/true':>9} {'pp err px':>9} {'pp std':>6} {'ray err deg':>11}")
     for lens, result in results.items():
         pixels = result.pixels
         split = max(3, int(round(len(pixels) * 2 / 3)))
@@ -67,9 +74,10 @@ def main() -> None:
         floor = held_out_rms(truth, board, held)  # the true lens on the same detected corners: the noise floor
         centre, _ = result.camera.project(np.array([0.0, 0.0, 1.0]))
         true_centre, _ = truth.project(np.array([0.0, 0.0, 1.0]))
+        std = dict(zip(result.parameter_names, result.parameter_std))
         print(f"{lens:6} {len(pixels):5d} {result.rms_px:10.4f} {ours_held:14.4f} {reference_held:8.4f} "
               f"{ours_held / reference_held:6.3f} {floor:9.4f} {ours_held / floor:9.3f} "
-              f"{np.linalg.norm(centre - true_centre):9.3f} {max_ray_error_deg(truth, result.camera, FOV):11.4f}")
+              f"{np.linalg.norm(centre - true_centre):9.3f} {np.hypot(std['xc'], std['yc']):6.3f} {max_ray_error_deg(truth, result.camera, FOV):11.4f}")
 
 
 def max_ray_error_deg(truth, fitted, fov_deg) -> float:

@@ -1,9 +1,11 @@
 """MEI (unified) calibration from checkerboard corners, and ``cv2.omnidir.calibrate`` on the same corners.
 
-Start: undistorted models of a few xi with the focal length and principal point of the OCam fit (no guess
-needed, valid beyond 90°), each view posed for it; then, from each, one joint
+Start (no guess needed, valid beyond 90°): an order-8 OCam fit, converted to MEI by fitting the intrinsics to map
+its rays of the observed corners back onto them, once per start value of xi (xi, k1, k2 and gamma are strongly
+coupled and have several basins); the best conversions are posed per view and refined by one joint
 ``least_squares`` over (xi, k1, k2, p1, p2, gamma1, gamma2, u0, v0) and every board pose with a robust loss
-(residuals and analytic Jacobian from ``cv2.omnidir.projectPoints``).  Poses: ``camera_from_board`` (4, 4) in the OpenCV camera frame.
+(residuals and analytic Jacobian from ``cv2.omnidir.projectPoints``).  Poses: ``camera_from_board`` (4, 4) in the
+OpenCV camera frame.
 """
 from __future__ import annotations
 
@@ -79,14 +81,34 @@ class _Cached:
         return self._get(x)[1]
 
 
-START_XI = (0.5, 1.0, 2.0, 3.0)
+START_XI = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0)
+KEPT_STARTS = 2  # joint refinements run from the best ray-fitted starts
+START_ORDER = 8  # OCam taylor order of the start: strong MEI distortion (k2 > 1) needs more than order 4
 
 
-def _start(board, pixels, xi, focal, centre, width, height):
-    """Parameter vector of an undistorted MEI start with each view posed for it; None if a corner is invalid.
-    ``focal`` = (1 + xi) |a0| matches OCam's slope |a0| px/rad at the principal point ``centre``."""
-    mei = MEI(xi, 0.0, 0.0, 0.0, 0.0, focal, focal, float(centre[0]), float(centre[1]), width=width,
-              height=height, tangential=False)
+def _ray_fit(rays, pixels, xi, focal, centre):
+    """MEI intrinsics (9,) fitted to map ``rays`` (N, 3) onto ``pixels`` (N, 2), from ``xi`` and an undistorted
+    start: the OCam fit converted to MEI over the observed field of view.  Returns (cost, vector)."""
+    objects = rays.reshape(1, -1, 3)
+
+    def residual(p):
+        xi_, k1, k2, p1, p2, fx, fy, cx, cy = p
+        K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+        uv, block = cv2.omnidir.projectPoints(objects, np.zeros(3), np.zeros(3), K, float(xi_),
+                                              np.array([[k1, k2, p1, p2]]))
+        return (uv.reshape(-1, 2) - pixels).ravel(), block[:, _INTRINSIC_COLUMNS]
+
+    start = np.array([xi, 0.0, 0.0, 0.0, 0.0, focal, focal, centre[0], centre[1]])
+    lower = np.full(9, -np.inf)
+    lower[0] = 0.0
+    result = least_squares(lambda p: residual(p)[0], start, jac=lambda p: residual(p)[1], x_scale="jac",
+                           bounds=(lower, np.inf))
+    return result.cost, result.x
+
+
+def _start(board, pixels, intrinsics, width, height):
+    """Parameter vector of ``intrinsics`` with each view posed for it; None if a corner is invalid."""
+    mei = _camera(intrinsics, width, height)
     poses = []
     for view in pixels:
         rays, valid = mei.unproject(view)
@@ -94,17 +116,24 @@ def _start(board, pixels, xi, focal, centre, width, height):
             return None
         pose, _ = refine_pose(mei, board, view, pose_from_rays(board[:, :2], rays))
         poses.append(np.concatenate([Rotation.from_matrix(pose[:3, :3]).as_rotvec(), pose[:3, 3]]))
-    return np.concatenate([[xi, 0.0, 0.0, 0.0, 0.0, focal, focal, centre[0], centre[1]], np.concatenate(poses)])
+    return np.concatenate([intrinsics, np.concatenate(poses)])
 
 
 def fit_mei(board: np.ndarray, pixels: np.ndarray, width: int, height: int, loss: str = "huber") -> MEIFit:
-    """Calibrate a MEI model (radial and tangential terms, no skew) from ``pixels`` (V, M, 2) of ``board`` (M, 3)."""
-    start = fit_ocam(board, pixels, width, height, loss=loss)
-    centre, _ = start.camera.project(np.array([0.0, 0.0, 1.0]))
+    """Calibrate a MEI model (radial and tangential terms, no skew) from ``pixels`` (V, M, 2) of ``board`` (M, 3).
+
+    xi, k1, k2 and gamma are strongly coupled, so the refinement starts from the best of several MEI models
+    fitted to the rays of an OCam fit (one per start value of xi)."""
+    ocam = fit_ocam(board, pixels, width, height, order=START_ORDER, loss=loss).camera
+    observed = pixels.reshape(-1, 2)
+    rays, _ = ocam.unproject(observed)
+    centre, _ = ocam.project(np.array([0.0, 0.0, 1.0]))
+    converted = sorted((_ray_fit(rays, observed, xi, (1.0 + xi) * abs(ocam.ss[0]), centre) for xi in START_XI),
+                       key=lambda item: item[0])
     cached = _Cached(board, pixels)
     result = None
-    for xi in START_XI:  # xi, k1, k2 and gamma are strongly coupled: keep the best of a few starts
-        vector = _start(board, pixels, xi, (1.0 + xi) * abs(start.camera.ss[0]), centre, width, height)
+    for _, intrinsics in converted[:KEPT_STARTS]:
+        vector = _start(board, pixels, intrinsics, width, height)
         if vector is None:
             continue
         candidate = least_squares(cached.residual, vector, jac=cached.jacobian, x_scale="jac", loss=loss,

@@ -31,6 +31,19 @@ def fit_ocam(board: np.ndarray, pixels: np.ndarray, width: int, height: int, ord
     ss, rotations, translations = linear_ocam(board[:, :2], sensor_views, order)
     start = OCam(ss=ss, invpol=(), xc=v0, yc=u0, c=1.0, d=0.0, e=0.0, width=width, height=height)
     fit = refine_ocam(start, rotations, translations, board, pixels, order=order, loss=loss)
-    x, y = fit.camera._sensor_from_pixel(pixels[..., 0], pixels[..., 1])
-    fit.camera = fit.camera.with_fitted_invpol(rho_limit=1.05 * float(np.max(np.hypot(x, y))))
+    observed, fold = _radii(fit.camera, pixels)
+    if fold < observed:
+        start_observed, start_fold = _radii(start, pixels)
+        start_state = "also" if start_fold < start_observed else "not"
+        raise CalibrationError(f"corners: the OCam fit (RMS {fit.rms_px:.3g} px) is no valid lens for them: its valid "
+                               f"radius (image corner or fold of the incidence angle) ends at {fold:.0f} px, the "
+                               f"corners reach {observed:.0f} px (the linear start was {start_state} invalid); check "
+                               "--pattern, --square and that each image shows one whole board")
+    fit.camera = fit.camera.with_fitted_invpol(rho_limit=min(1.05 * observed, fold))
     return fit
+
+
+def _radii(camera: OCam, pixels: np.ndarray) -> tuple[float, float]:
+    """Largest observed sensor radius of ``pixels`` and ``camera``'s largest valid radius."""
+    x, y = camera._sensor_from_pixel(pixels[..., 0], pixels[..., 1])
+    return float(np.max(np.hypot(x, y))), camera.rho_max

@@ -2,8 +2,12 @@
 
 Stage 1 minimises a root-free angular residual (cross product of the pixel's ray and the board point's direction),
 stage 2 the pixel reprojection error with the exact projection solved by Newton from the observed radius.  Both
-use a robust loss and ``x_scale='jac'``.  Native OCam frame throughout; parameters: xc, yc, c, d, e, a0, a2..aN, then per view a
-rotation vector and translation.
+use a robust loss, ``x_scale='jac'`` and a Jacobian that exploits the per-view pose blocks.
+
+Gauge: a stretch ``k * A * R(phi)`` gives the same rays as ``A`` rolled by ``phi`` (``k`` is absorbed by the
+polynomial), so any stretch equals a symmetric one up to a roll of every pose.  The stretch is therefore fitted
+symmetric, ``d = e``, which leaves the problem free of that exact degeneracy.  Native OCam frame throughout;
+parameters: xc, yc, c, d (= e), a0, a2..aN, then per view a rotation vector and translation.
 """
 from __future__ import annotations
 
@@ -13,9 +17,11 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
+from calibkit.fit.jacobian import block_jacobian
 from calibkit.models.ocam import OCam, polynomial, polynomial_derivative
 
-INTRINSIC_NAMES = ("xc", "yc", "c", "d", "e")
+INTRINSIC_NAMES = ("xc", "yc", "c", "d=e")
+POSE_SIZE = 6
 
 
 @dataclasses.dataclass
@@ -36,19 +42,19 @@ RADIUS_UNIT = 500.0  # px: polynomial coefficients are optimised as a_i * RADIUS
 
 
 def _unpack(vector, order, views):
-    xc, yc, c, d, e = vector[:5]
+    xc, yc, c, d = vector[:4]
     ss = np.zeros(order + 1)
-    ss[0] = vector[5]
-    ss[2:] = vector[6:5 + order] / RADIUS_UNIT ** np.arange(2, order + 1)
-    poses = vector[5 + order:].reshape(views, 6)
-    return xc, yc, c, d, e, ss, poses
+    ss[0] = vector[4]
+    ss[2:] = vector[5:4 + order] / RADIUS_UNIT ** np.arange(2, order + 1)
+    poses = vector[4 + order:].reshape(views, POSE_SIZE)
+    return xc, yc, c, d, ss, poses
 
 
-def _sensor(xc, yc, c, d, e, pixels):
-    """Native sensor coordinates of (u = column, v = row) pixels, shape (..., 2)."""
+def _sensor(xc, yc, c, d, pixels):
+    """Native sensor coordinates of (u = column, v = row) pixels under the stretch [[c, d], [d, 1]], (..., 2)."""
     row, col = pixels[..., 1] - xc, pixels[..., 0] - yc
-    det = c - d * e
-    return (row - d * col) / det, (-e * row + c * col) / det
+    det = c - d * d
+    return (row - d * col) / det, (-d * row + c * col) / det
 
 
 def _board_in_camera(poses, board):
@@ -57,8 +63,8 @@ def _board_in_camera(poses, board):
 
 
 def _angular_residuals(vector, order, board, pixels, scale):
-    xc, yc, c, d, e, ss, poses = _unpack(vector, order, len(pixels))
-    x, y = _sensor(xc, yc, c, d, e, pixels)
+    xc, yc, c, d, ss, poses = _unpack(vector, order, len(pixels))
+    x, y = _sensor(xc, yc, c, d, pixels)
     z = polynomial(ss, np.hypot(x, y))
     rays = np.stack([x, y, z], axis=-1)
     rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
@@ -69,11 +75,11 @@ def _angular_residuals(vector, order, board, pixels, scale):
 
 def _project(vector, order, board, pixels):
     """Exact projection of every board point, Newton on the incidence angle from the observed radius."""
-    xc, yc, c, d, e, ss, poses = _unpack(vector, order, len(pixels))
+    xc, yc, c, d, ss, poses = _unpack(vector, order, len(pixels))
     points = _board_in_camera(poses, board)
     n = np.hypot(points[..., 0], points[..., 1])
     target = np.arctan2(n, -points[..., 2])
-    x_obs, y_obs = _sensor(xc, yc, c, d, e, pixels)
+    x_obs, y_obs = _sensor(xc, yc, c, d, pixels)
     rho = np.hypot(x_obs, y_obs)
     for _ in range(30):  # iterate to convergence so that the residual is a smooth function of the parameters
         f = polynomial(ss, rho)
@@ -84,48 +90,53 @@ def _project(vector, order, board, pixels):
             break
     safe = np.where(n > 0, n, 1.0)
     x, y = rho * points[..., 0] / safe, rho * points[..., 1] / safe
-    return np.stack([e * x + y + yc, c * x + d * y + xc], axis=-1)  # (u, v)
+    return np.stack([d * x + y + yc, c * x + d * y + xc], axis=-1)  # (u, v)
 
 
 def _pixel_residuals(vector, order, board, pixels):
     return (_project(vector, order, board, pixels) - pixels).ravel()
 
 
+def _solve(residual, vector, shared, bounds, loss):
+    """One robust trust-region least-squares run; the Jacobian comes from the per-view blocks (``shared + 6``
+    residual evaluations each) and is solved densely (``tr_solver='exact'``), which converges in a few steps."""
+    return least_squares(residual, vector, jac=lambda x: block_jacobian(residual, x, shared, POSE_SIZE).toarray(),
+                         x_scale="jac", loss=loss, f_scale=1.0, bounds=bounds, tr_solver="exact")
+
+
 def refine_ocam(initial: OCam, rotations, translations, board: np.ndarray, pixels: np.ndarray,
-                order: int = 4, loss: str = "huber", fix_affine: bool = False) -> OCamFit:
-    """Refine ``initial`` and the poses on corners ``pixels`` (V, M, 2) of ``board`` points (M, 3)."""
+                order: int = 4, loss: str = "huber") -> OCamFit:
+    """Refine ``initial`` (whose stretch is taken symmetrised) and the poses on corners ``pixels`` (V, M, 2) of
+    ``board`` points (M, 3)."""
     views, points = pixels.shape[:2]
     poses = np.concatenate([np.concatenate([Rotation.from_matrix(r).as_rotvec(), t])
                             for r, t in zip(rotations, translations)])
     scaled = np.asarray(initial.ss[2:order + 1]) * RADIUS_UNIT ** np.arange(2, order + 1)
-    vector = np.concatenate([[initial.xc, initial.yc, initial.c, initial.d, initial.e, initial.ss[0]], scaled, poses])
-    intrinsic_count = 5 + order
-    scale = -initial.ss[0]
+    stretch = [initial.c, (initial.d + initial.e) / 2]
+    vector = np.concatenate([[initial.xc, initial.yc, *stretch, initial.ss[0]], scaled, poses])
+    shared = 4 + order
     lower = np.full(vector.size, -np.inf)
     upper = np.full(vector.size, np.inf)
-    upper[5] = -1e-6  # a0 < 0
-    if fix_affine:
-        lower[2:5], upper[2:5] = vector[2:5] - 1e-12, vector[2:5] + 1e-12
-    angular = least_squares(_angular_residuals, vector, x_scale="jac", loss=loss, f_scale=1.0,
-                            bounds=(lower, upper), tr_solver="exact", args=(order, board, pixels, scale))
-    pixel = least_squares(_pixel_residuals, angular.x, x_scale="jac", loss=loss, f_scale=1.0,
-                          bounds=(lower, upper), tr_solver="exact", args=(order, board, pixels))
-    xc, yc, c, d, e, ss, fitted_poses = _unpack(pixel.x, order, views)
-    camera = OCam(ss=tuple(ss), invpol=(), xc=xc, yc=yc, c=c, d=d, e=e, width=initial.width,
+    upper[4] = -1e-6  # a0 < 0
+    bounds = (lower, upper)
+    scale = -initial.ss[0]
+    angular = _solve(lambda x: _angular_residuals(x, order, board, pixels, scale), vector, shared, bounds, loss)
+    pixel = _solve(lambda x: _pixel_residuals(x, order, board, pixels), angular.x, shared, bounds, loss)
+    xc, yc, c, d, ss, fitted_poses = _unpack(pixel.x, order, views)
+    camera = OCam(ss=tuple(ss), invpol=(), xc=xc, yc=yc, c=c, d=d, e=d, width=initial.width,
                   height=initial.height)
-    residual = _pixel_residuals(pixel.x, order, board, pixels).reshape(views, points, 2)
+    residual = pixel.fun.reshape(views, points, 2)
     squared = np.sum(residual ** 2, axis=-1)
     dof = max(residual.size - pixel.x.size, 1)
     sigma0 = float(np.sqrt(np.sum(residual ** 2) / dof))
-    jacobian = pixel.jac.toarray() if hasattr(pixel.jac, "toarray") else pixel.jac
-    covariance = np.linalg.pinv(jacobian.T @ jacobian) * sigma0 ** 2
+    covariance = np.linalg.pinv(pixel.jac.T @ pixel.jac) * sigma0 ** 2
     std = np.sqrt(np.clip(np.diag(covariance), 0, None))
-    intrinsic_std = np.where(std[:intrinsic_count] > 0, std[:intrinsic_count], np.nan)
-    correlation = covariance[:intrinsic_count, :intrinsic_count] / np.outer(intrinsic_std, intrinsic_std)
-    std[6:intrinsic_count] /= RADIUS_UNIT ** np.arange(2, order + 1)  # back to the units of ss
+    intrinsic_std = np.where(std[:shared] > 0, std[:shared], np.nan)
+    correlation = covariance[:shared, :shared] / np.outer(intrinsic_std, intrinsic_std)
+    std[5:shared] /= RADIUS_UNIT ** np.arange(2, order + 1)  # back to the units of ss
     names = list(INTRINSIC_NAMES) + ["a0"] + [f"a{i}" for i in range(2, order + 1)]
     return OCamFit(camera=camera, rotations=list(Rotation.from_rotvec(fitted_poses[:, :3]).as_matrix()),
                    translations=list(fitted_poses[:, 3:]), rms_px=float(np.sqrt(np.mean(squared))),
                    per_view_rms_px=np.sqrt(np.mean(squared, axis=1)), parameter_names=names,
-                   parameter_std=std[:intrinsic_count], correlation=correlation, sigma0_px=sigma0,
+                   parameter_std=std[:shared], correlation=correlation, sigma0_px=sigma0,
                    converged=bool(pixel.status > 0))

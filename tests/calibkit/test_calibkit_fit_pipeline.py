@@ -142,10 +142,11 @@ def test_mei_fit_is_comparable_with_omnidir_on_held_out_views():
     assert ours.converged and abs(ours.rms_px / (0.2 * np.sqrt(2)) - 1) < 0.1
     reference, _, used = omnidir_calibrate(board, train, *truth.size)
     ours_held = held_out_rms(ours.camera, board, held)
-    # Known gap: 12 views leave MEI's coupled xi, k1, k2 loosely determined; held-out RMS is ~1.6x the floor.
-    assert ours_held < 2.0 * 0.2 * np.sqrt(2)
+    # The start converted from an OCam fit finds the true basin (xi ~ 2.2, k2 ~ 1.6), which omnidir misses.
+    assert abs(ours.camera.xi - truth.xi) < 0.1
+    assert ours_held < 1.05 * held_out_rms(truth, board, held)  # the true lens on the same corners: the floor
     assert reference is not None and len(used) >= 10
-    assert ours_held <= 1.25 * held_out_rms(reference, board, held)
+    assert ours_held <= held_out_rms(reference, board, held)
 
 
 def test_dual_split_and_pixel_maps_round_trip():
