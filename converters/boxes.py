@@ -6,7 +6,8 @@ y = width, z = height) into some z-up frame (datasets.md §2.12, C8).
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
+
+CELL_M = 2.0    # grid cell of the candidate search in count_points_in_boxes
 
 
 def box_parameters(transform: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -16,25 +17,50 @@ def box_parameters(transform: np.ndarray) -> tuple[np.ndarray, np.ndarray, float
     return matrix[:, 3].copy(), size, float(np.arctan2(matrix[1, 0], matrix[0, 0]))
 
 
-def count_points_in_boxes(points: np.ndarray, transforms: np.ndarray) -> np.ndarray:
+def count_points_in_boxes(points: np.ndarray, transforms: np.ndarray, cell: float = CELL_M) -> np.ndarray:
     """Number of ``points`` (N, 3) inside each box ``transforms`` (B, 4, 4) of the same frame -> (B,) int64.
 
-    A point is inside when its unit-cube coordinates are all within ±0.5 (boundary included). Candidates come from a
-    k-d tree over the points' xy within each box's bounding radius, then the exact test.
+    A point is inside when its unit-cube coordinates are all within ±0.5 (boundary included). Candidates come from
+    :func:`grid_candidates`; each box's candidates are then tested exactly with one matrix product. (Reductions run
+    on 1-D columns: numpy reduces an (N, 2) or (N, 3) array along its long axis several times slower.)
     """
     points = np.asarray(points, dtype=np.float64)
     transforms = np.asarray(transforms, dtype=np.float64).reshape(-1, 4, 4)
     counts = np.zeros(len(transforms), dtype=np.int64)
     if not len(points) or not len(transforms):
         return counts
-    radii = 0.5 * np.linalg.norm(transforms[:, :3, :3], axis=1).sum(axis=1) * (1 + 1e-9)
-    tree = cKDTree(points[:, :2], balanced_tree=False, compact_nodes=False)
-    candidates = tree.query_ball_point(transforms[:, :2, 3], radii, return_sorted=False)
-    for index, (transform, near) in enumerate(zip(transforms, candidates)):
-        if near:
-            local = np.linalg.solve(transform[:3, :3], (points[near] - transform[:3, 3]).T)
-            counts[index] = int(np.all(np.abs(local) <= 0.5, axis=0).sum())
+    linear, centre = transforms[:, :3, :3], transforms[:, :3, 3]
+    half = 0.5 * np.abs(linear[:, :2]).sum(axis=2) * (1 + 1e-9) + 1e-9       # xy half-extent of each box
+    box, candidate = grid_candidates(points[:, 0], points[:, 1], centre[:, :2] - half, centre[:, :2] + half, cell)
+    inverse = np.linalg.inv(linear)
+    bounds = np.searchsorted(box, np.arange(len(transforms) + 1))
+    for index in np.flatnonzero(bounds[1:] > bounds[:-1]):
+        local = np.abs((points[candidate[bounds[index]:bounds[index + 1]]] - centre[index]) @ inverse[index].T)
+        counts[index] = np.count_nonzero((local[:, 0] <= 0.5) & (local[:, 1] <= 0.5) & (local[:, 2] <= 0.5))
     return counts
+
+
+def grid_candidates(x: np.ndarray, y: np.ndarray, low: np.ndarray, high: np.ndarray,
+                    cell: float) -> tuple[np.ndarray, np.ndarray]:
+    """(box index, point index) pairs, grouped by box, of the points (``x``, ``y``) (N,) in cells of ``cell`` metres
+    that meet each box's rectangle ``low``..``high`` (B, 2). The points are sorted by cell key (column-major), so a
+    box's cells in one grid column are one sorted range; every range is found and expanded without a Python loop."""
+    x0, y0 = x.min(), y.min()
+    column_of, row_of = np.floor((x - x0) / cell).astype(np.int64), np.floor((y - y0) / cell).astype(np.int64)
+    last_column, rows = int(column_of.max()), int(row_of.max()) + 1
+    key = column_of * rows + row_of
+    order = np.argsort(key, kind="stable")
+    key = key[order]
+    origin = np.array([x0, y0])
+    first = np.maximum(np.floor((low - origin) / cell).astype(np.int64), 0)
+    last = np.minimum(np.floor((high - origin) / cell).astype(np.int64), [last_column, rows - 1])
+    columns = np.maximum(last[:, 0] - first[:, 0] + 1, 0) * (last[:, 1] >= first[:, 1])
+    box = np.repeat(np.arange(len(low)), columns)
+    column = first[box, 0] + np.arange(len(box)) - np.repeat(np.cumsum(columns) - columns, columns)
+    start = np.searchsorted(key, column * rows + first[box, 1], side="left")
+    lengths = np.searchsorted(key, column * rows + last[box, 1], side="right") - start
+    offsets = np.repeat(start - (np.cumsum(lengths) - lengths), lengths) + np.arange(int(lengths.sum()))
+    return np.repeat(box, lengths), order[offsets]
 
 
 def box_transform(box: np.ndarray) -> np.ndarray:

@@ -2,8 +2,9 @@
 
 Checks every table link the devkit relies on (datasets.md §5.3-§5.4), the sensor files (present; LIDAR_TOP a whole
 number of 5-float points; PNG/JPEG sizes equal the record's), the project's frame conventions (unit quaternions,
-z-up ego poses and LiDAR, camera records with a loadable ``camera_model`` and a 3x3 ``camera_intrinsic``, C1-C3) and
-the custom splits (C4). Exit code 0 when valid, 1 with one line per problem otherwise, 2 for an unreadable store.
+z-up ego poses and LiDAR, camera records with a loadable ``camera_model`` and a 3x3 ``camera_intrinsic``, C1-C3;
+camera sample_data as large as the model's image or its ``image_crop`` window) and the custom splits (C4). Exit
+code 0 when valid, 1 with one line per problem otherwise, 2 for an unreadable store.
 """
 from __future__ import annotations
 
@@ -61,6 +62,23 @@ def load_tables(folder: Path) -> dict[str, list[dict]]:
             raise UserError(f"{path}: must be a list of records with a 'token'")
         tables[name] = rows
     return tables
+
+
+def stored_size(cs: dict) -> tuple[int, int] | None:
+    """(width, height) of a camera's stored images: its ``image_crop`` window (``--images crop``) or the model's
+    image; None for a malformed crop record."""
+    model = cs["camera_model"]
+    crop = model.get("image_crop")
+    if crop is None:
+        return model.get("width"), model.get("height")
+    try:
+        (width, height), (x0, y0, w, h) = crop["source_size"], crop["window"]
+    except (KeyError, TypeError, ValueError):
+        return None
+    fits = [width, height] == [model.get("width"), model.get("height")] and \
+        all(isinstance(v, int) for v in (x0, y0, w, h)) and 0 <= x0 and 0 <= y0 and w > 0 and h > 0 and \
+        x0 + w <= width and y0 + h <= height
+    return (w, h) if fits else None
 
 
 def image_size(path: Path) -> tuple[int, int] | None:
@@ -157,6 +175,11 @@ class Checker:
                     calibkit.camera_from_dict(cs["camera_model"])
                 except (KeyError, TypeError, calibkit.CalibrationError) as error:
                     self.problem("calibrated_sensor", cs["token"], "camera_model", f"not a calibkit camera ({error})")
+                    continue
+                if stored_size(cs) is None:
+                    self.problem("calibrated_sensor", cs["token"], "camera_model.image_crop",
+                                 "expected source_size = the model's [width, height] and a window [x0, y0, w, h] "
+                                 "inside it")
 
     def check_scenes(self) -> None:
         per_scene: dict[str, list[dict]] = {}
@@ -191,6 +214,9 @@ class Checker:
                 key_frames[sample["token"]][channel] += 1
             chains.setdefault((sample["scene_token"], channel), []).append(sd)
             self.check_file(sd, channel)
+            size = stored_size(cs) if isinstance(cs.get("camera_model"), dict) else None
+            if size is not None and (sd.get("width"), sd.get("height")) != size:
+                self.problem("sample_data", sd["token"], "width/height", f"differ from the camera's image {size}")
         for (_, channel), rows in chains.items():
             self.chain("sample_data", sorted(rows, key=lambda r: r["timestamp"]), f"channel {channel} in a scene")
         for token, counts in key_frames.items():

@@ -1,7 +1,7 @@
 """Convert a dataset into a nuScenes v1.0 store (OUT/VERSION tables, samples/, maps/, conversion_report.json).
 
-``convertkit kitti360|dur360bev|fisheye3dod SRC OUT [--version NAME] [--subsample K] [--images MODE] [--workers N]
-[--shard I/N] [--resume] [--skip-bad]``; Dur360BEV also takes ``--calibration FILE``.
+``convertkit kitti360|dur360bev|fisheye3dod SRC OUT [--version NAME] [--subsample K] [--images link|copy|crop WxH]
+[--workers N] [--shard I/N] [--resume] [--skip-bad]``; Dur360BEV also takes ``--calibration FILE``.
 """
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import importlib
 from pathlib import Path
 
 from calibkit.cli_support import UserError
+from converters.image_crop import parse_size
 from converters.pipeline import RunOptions, convert, parse_shard
 from converters.work import IMAGE_MODES, Options
 
@@ -28,8 +29,9 @@ def register(subparsers) -> None:
         parser.add_argument("--version", default=version, help=f"store version folder (default {version})")
         parser.add_argument("--subsample", type=int, default=1, metavar="K",
                             help="keep every K-th frame of training scenes (default 1; 5 = the GA-HF paper)")
-        parser.add_argument("--images", default="link", choices=IMAGE_MODES,
-                            help="link (default) or copy the source images into samples/")
+        parser.add_argument("--images", default=["link"], nargs="+", metavar="MODE",
+                            help="link (default) or copy the source images into samples/, or 'crop WxH': write "
+                                 "the W x H band around the horizon of each image (e.g. crop 704x256)")
         parser.add_argument("--workers", type=int, default=1, help="parallel processes (default 1)")
         parser.add_argument("--shard", default="0/1", help="convert scenes I, I+N, ... of the sorted plan (0 <= I < N)")
         parser.add_argument("--resume", action="store_true", help="keep finished scenes of an interrupted run")
@@ -54,7 +56,10 @@ def run(args) -> int:
     calibration = getattr(args, "calibration", None)
     if calibration is not None and not calibration.is_file():
         raise UserError(f"--calibration: {calibration}: no such file")
-    options = Options(images=args.images, skip_bad=args.skip_bad,
+    mode, *size = args.images
+    if mode not in IMAGE_MODES or len(size) != (mode == "crop"):
+        raise UserError(f"--images: expected link, copy or crop WxH, got {' '.join(args.images)!r}")
+    options = Options(images=mode, crop=parse_size(size[0]) if size else None, skip_bad=args.skip_bad,
                       calibration=calibration.resolve() if calibration else None)
     convert(module, args.source, args.out, RunOptions(args.version, args.subsample, args.workers,
                                                       parse_shard(args.shard), args.resume, not args.quiet), options)

@@ -7,7 +7,8 @@ ego rotation R_z(yaw) R_y(pitch) R_x(roll) [inferred: KITTI OXTS convention, yaw
 Cameras: the dual-fisheye frame is split into two upright hemisphere images (undoing the stored ±90° rotations),
 co-located with and axis-aligned to the LiDAR as the official models assume; each has the ideal 203° equidistant
 OCam model ``calibkit.OCam.equidistant(H, H, 203)`` unless a fitted calibration is given (``--calibration``).
-The hemisphere images are derived files, so they are always written (``--images link`` cannot apply).
+The hemisphere images are derived files, so they are always written (``--images link`` cannot apply);
+``--images crop WxH`` writes the W x H window around each hemisphere's horizon (:mod:`converters.image_crop`).
 Labels: ``Type dz dy dx x y z yaw`` (box centre, LiDAR frame); there are no track ids, so every box is its own
 instance (no velocities, as the dataset's NDS without velocity protocol).
 """
@@ -23,8 +24,9 @@ import numpy as np
 from pyquaternion import Quaternion
 
 import calibkit
-from calibkit.cli_support import atomic_write_bytes
+from calibkit.cli_support import UserError
 from converters.boxes import box_transform, count_points_in_boxes
+from converters.image_crop import crop_window, cropped_record, cut_window, write_png
 from converters.kitti360_source import read_timestamps
 from converters.nuscenes_store import (attribute_rows, category_rows, link_chain, log_and_map, orthonormal,
                                        pose_record, token)
@@ -88,8 +90,9 @@ def load_index(root: Path) -> tuple[list[str], dict[str, list]]:
     return stems, stamps
 
 
-def plan_scenes(root: Path, subsample: int = 1) -> list[ScenePlan]:
-    """Scenes = maximal runs of consecutive indices of one split; training runs keep every ``subsample``-th frame."""
+def plan_scenes(root: Path, subsample: int = 1, skip_bad: bool = False) -> list[ScenePlan]:
+    """Scenes = maximal runs of consecutive indices of one split; training runs keep every ``subsample``-th frame.
+    Everything planning reads is dataset-level (one index, one split file), so ``skip_bad`` does not apply."""
     stems, _ = load_index(root)
     plans = []
     for key, split in SPLITS.items():
@@ -111,8 +114,8 @@ def plan_scenes(root: Path, subsample: int = 1) -> list[ScenePlan]:
 def hemisphere_camera(calibration: Path | None, size: int):
     camera = calibkit.load_camera(calibration) if calibration else calibkit.OCam.equidistant(size, size, LENS_FOV_DEG)
     if (camera.width, camera.height) != (size, size):
-        raise BadInput(f"{calibration}: calibration is for {camera.width}x{camera.height} images, the hemispheres "
-                       f"are {size}x{size}")
+        raise UserError(f"{calibration}: calibration is for {camera.width}x{camera.height} images, the hemispheres "
+                        f"are {size}x{size}")
     return camera
 
 
@@ -124,8 +127,9 @@ def hemispheres(path: Path) -> dict[str, np.ndarray]:
     height, width = image.shape[:2]
     if width != 2 * height:
         raise BadInput(f"{path}: expected a dual-fisheye frame of width 2 x height, got {width}x{height}")
-    halves = {"left": np.rot90(image[:, :height], -1), "right": np.rot90(image[:, height:], 1)}
-    return {channel: np.ascontiguousarray(halves[side]) for channel, side in HALVES.items()}
+    halves = {"left": cv2.rotate(image[:, :height], cv2.ROTATE_90_CLOCKWISE),
+              "right": cv2.rotate(image[:, height:], cv2.ROTATE_90_COUNTERCLOCKWISE)}
+    return {channel: halves[side] for channel, side in HALVES.items()}
 
 
 def read_points(path: Path) -> np.ndarray:
@@ -171,11 +175,18 @@ def read_oxts(path: Path) -> np.ndarray:
     return pose
 
 
-def write_png(image: np.ndarray, path: Path) -> None:
-    ok, data = cv2.imencode(".png", image)
-    if not ok:
-        raise RuntimeError(f"PNG encoding failed for {path}")
-    atomic_write_bytes(path, data.tobytes())
+def camera_record(camera, calibration: Path | None, channel: str, pose: np.ndarray, window) -> dict:
+    """calibrated_sensor row of a hemisphere (C3: OCam K, f = -ss[0]), with its ``--images crop`` window if any."""
+    f = -camera.ss[0]
+    document = camera.to_dict()
+    document["source"] = str(calibration.name) if calibration else \
+        f"ideal equidistant {LENS_FOV_DEG:g} deg (calibkit.OCam.equidistant), as the official code"
+    model = {"type": document["model"], **document}
+    intrinsic = [[f, 0.0, camera.yc], [0.0, camera.c * f, camera.xc], [0.0, 0.0, 1.0]]
+    if window is not None:
+        model, intrinsic = cropped_record(model, intrinsic, window)
+    return dict(token=token("calibrated_sensor", DATASET, channel), sensor_token=token("sensor", DATASET, channel),
+                camera_intrinsic=intrinsic, camera_model=model, **pose_record(pose))
 
 
 def convert_scene(root: Path, out: Path, plan: ScenePlan, options: Options) -> SceneResult:
@@ -196,6 +207,7 @@ def convert_scene(root: Path, out: Path, plan: ScenePlan, options: Options) -> S
     chains: dict[str, list] = {LIDAR: [], **{ch: [] for ch in HALVES}}
     samples = []
     calibration = options.calibration
+    windows: dict[str, tuple | None] = {}
     for stem in plan.frames:
         index = position[stem]
         try:
@@ -218,26 +230,24 @@ def convert_scene(root: Path, out: Path, plan: ScenePlan, options: Options) -> S
         write_lidar(points, out / readings[0][1])
         for channel, image in images.items():
             camera = hemisphere_camera(calibration, image.shape[0])
-            if not any(cs["token"] == token("calibrated_sensor", DATASET, channel)
-                       for cs in tables["calibrated_sensor"]):
+            pose = np.eye(4)
+            pose[:3, :3] = LIDAR_FROM_CAMERA[channel]
+            if channel not in windows:
+                windows[channel] = crop_window(camera, pose, options.crop, f"{options.calibration or 'ideal model'} "
+                                               f"({channel})") if options.images == "crop" else None
                 tables["sensor"].append({"token": token("sensor", DATASET, channel), "channel": channel,
                                          "modality": "camera"})
-                pose = np.eye(4)
-                pose[:3, :3] = LIDAR_FROM_CAMERA[channel]
-                f = -camera.ss[0]
-                document = camera.to_dict()
-                document["source"] = str(calibration.name) if calibration else \
-                    f"ideal equidistant {LENS_FOV_DEG:g} deg (calibkit.OCam.equidistant), as the official code"
-                tables["calibrated_sensor"].append(dict(
-                    token=token("calibrated_sensor", DATASET, channel), sensor_token=token("sensor", DATASET, channel),
-                    camera_intrinsic=[[f, 0.0, camera.yc], [0.0, camera.c * f, camera.xc], [0.0, 0.0, 1.0]],
-                    camera_model={"type": document["model"], **document}, **pose_record(pose)))
+                tables["calibrated_sensor"].append(camera_record(camera, calibration, channel, pose, windows[channel]))
             filename = f"samples/{channel}/dur360bev__{channel}__{stem}.png"
-            write_png(image, out / filename)
-            readings.append((channel, filename, "png", image.shape[1], image.shape[0], stamps["image"][index]))
+            write_png(image if windows[channel] is None else
+                      cut_window(image, camera.size, windows[channel], f"{root / 'image' / 'data' / stem}.png"),
+                      out / filename)
+            width, height = windows[channel][2:] if windows[channel] else camera.size
+            readings.append((channel, filename, "png", width, height, stamps["image"][index]))
+        ego_pose = pose_record(world_from_lidar)
         for channel, filename, fileformat, width, height, time_us in readings:
             pose_token = token("ego_pose", DATASET, stem, channel)
-            tables["ego_pose"].append({"token": pose_token, "timestamp": time_us, **pose_record(world_from_lidar)})
+            tables["ego_pose"].append({"token": pose_token, "timestamp": time_us, **ego_pose})
             chains[channel].append({
                 "token": token("sample_data", DATASET, stem, channel), "sample_token": sample_token,
                 "ego_pose_token": pose_token, "calibrated_sensor_token": token("calibrated_sensor", DATASET, channel),

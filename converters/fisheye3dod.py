@@ -6,6 +6,8 @@ dataset's right-handed reading (location [x, -y, z], rotation [roll, -pitch, -ya
 ego_pose = the LiDAR's ``sensor_metadata.txt`` pose. Cameras: OpenCV axes, T_lidar<-cam = sensor2lidar ·
 SENSOR_FROM_CAMERA, all four sharing the root ``calib_results.txt`` (OCam). Boxes: ``bounding_box`` =
 [x, y, z (gravity centre), l, w, h, yaw] in the LiDAR frame, stored in the global frame with the full pose rotation.
+Images are linked, copied or, with ``--images crop WxH``, cut to the band around each fisheye's horizon
+(:mod:`converters.image_crop`; the window comes from the scene's first posed frame).
 """
 from __future__ import annotations
 
@@ -19,6 +21,7 @@ from pyquaternion import Quaternion
 
 import calibkit
 from converters.boxes import box_transform, count_points_in_boxes
+from converters.image_crop import crop_window, cropped_record, read_window, write_png
 from converters.nuscenes_store import (attribute_rows, category_rows, link_chain, log_and_map, orthonormal,
                                        pose_record, token)
 from converters.sensor_files import place_image, write_lidar
@@ -89,8 +92,11 @@ def read_image_set(root: Path, split: str) -> list[dict]:
     return entries
 
 
-def plan_scenes(root: Path, subsample: int = 1) -> list[ScenePlan]:
-    """One scene per (CARLA scene, vehicle, split); training scenes keep every ``subsample``-th key frame."""
+def plan_scenes(root: Path, subsample: int = 1, skip_bad: bool = False) -> list[ScenePlan]:
+    """One scene per (CARLA scene, vehicle, split); training scenes keep every ``subsample``-th key frame. Planning
+    reads only the split lists (dataset-level: ``skip_bad`` does not apply); a scene's bad metadata is found when
+    it is converted."""
+    load_camera(root)                       # dataset-level: a bad calib_results.txt stops even with skip_bad
     plans = []
     for split, store_split in SPLITS.items():
         groups: dict[tuple[str, str], list[str]] = {}
@@ -110,14 +116,18 @@ def load_camera(root: Path):
     return calibkit.load_camera(root / "calib_results.txt")
 
 
-def camera_record(camera, lidar_from_camera: np.ndarray, channel: str, scene: str) -> tuple[dict, dict]:
-    """sensor and calibrated_sensor rows (C3: OCam K = [[f, 0, yc], [0, c f, xc], [0, 0, 1]], f = -ss[0])."""
+def camera_record(camera, lidar_from_camera: np.ndarray, channel: str, scene: str, window=None) -> tuple[dict, dict]:
+    """sensor and calibrated_sensor rows (C3: OCam K = [[f, 0, yc], [0, c f, xc], [0, 0, 1]], f = -ss[0]), with the
+    ``--images crop`` ``window`` recorded when given."""
     sensor = {"token": token("sensor", DATASET, channel), "channel": channel, "modality": "camera"}
     f = -camera.ss[0]
     document = camera.to_dict()
+    model = {"type": document["model"], **document}
+    intrinsic = [[f, 0.0, camera.yc], [0.0, camera.c * f, camera.xc], [0.0, 0.0, 1.0]]
+    if window is not None:
+        model, intrinsic = cropped_record(model, intrinsic, window)
     calibrated = dict(token=token("calibrated_sensor", DATASET, scene, channel), sensor_token=sensor["token"],
-                      camera_intrinsic=[[f, 0.0, camera.yc], [0.0, camera.c * f, camera.xc], [0.0, 0.0, 1.0]],
-                      camera_model={"type": document["model"], **document}, **pose_record(lidar_from_camera))
+                      camera_intrinsic=intrinsic, camera_model=model, **pose_record(lidar_from_camera))
     return sensor, calibrated
 
 
@@ -161,6 +171,8 @@ def convert_scene(root: Path, out: Path, plan: ScenePlan, options: Options) -> S
     tables = result.tables
     tables.update(log=[log], map=[map_record], category=category_rows(CLASSES), attribute=attribute_rows(ATTRIBUTES))
     calibrated: dict[str, dict] = {}
+    windows: dict[str, tuple] = {}      # channel -> --images crop window (from the first frame with poses)
+    cropping = options.images == "crop"
     scene_token = token("scene", DATASET, plan.name)
     chains: dict[str, list] = {LIDAR: [], **{ch: [] for ch in CAMERAS}}
     instances: dict[int, list] = {}
@@ -172,7 +184,7 @@ def convert_scene(root: Path, out: Path, plan: ScenePlan, options: Options) -> S
                 raise BadInput(f"{folder / 'lidar' / 'sensor_metadata.txt'}: no pose of frame {frame}")
             points = read_points(folder / "lidar" / f"{frame_id}.bin")
             labels = read_labels(folder / "label_3d" / f"{frame_id}.json")
-            images = {}
+            images, crops = {}, {}
             for channel, name in CAMERAS.items():
                 images[channel] = folder / name / f"{frame_id}.png"
                 if not images[channel].is_file():
@@ -180,6 +192,13 @@ def convert_scene(root: Path, out: Path, plan: ScenePlan, options: Options) -> S
                 if frame not in camera_poses[channel]:
                     raise BadInput(f"{folder / name / 'sensor_metadata.txt'}: no pose of frame {frame} "
                                    "(an image without a pose)")
+                if cropping:
+                    if channel not in windows:
+                        lidar_from_camera = np.linalg.inv(lidar_poses[frame]) @ camera_poses[channel][frame] @ \
+                            SENSOR_FROM_CAMERA
+                        windows[channel] = crop_window(camera, lidar_from_camera, options.crop,
+                                                       f"{root / 'calib_results.txt'} ({channel})")
+                    crops[channel] = read_window(images[channel], camera.size, windows[channel])
         except BadInput as error:
             if not options.skip_bad:
                 raise
@@ -194,21 +213,26 @@ def convert_scene(root: Path, out: Path, plan: ScenePlan, options: Options) -> S
                      lidar_cs["token"])]
         for channel, source in images.items():
             lidar_from_camera = lidar_from_world @ camera_poses[channel][frame] @ SENSOR_FROM_CAMERA
-            sensor, cs = camera_record(camera, lidar_from_camera, channel, plan.name)
             if channel not in calibrated:
-                calibrated[channel] = cs
+                sensor, calibrated[channel] = camera_record(camera, lidar_from_camera, channel, plan.name,
+                                                            windows.get(channel))
                 tables["sensor"].append(sensor)
-                tables["calibrated_sensor"].append(cs)
+                tables["calibrated_sensor"].append(calibrated[channel])
             elif not np.allclose(lidar_from_camera[:3], calibration_matrix(calibrated[channel]), atol=1e-4):
                 raise BadInput(f"{folder / CAMERAS[channel] / 'sensor_metadata.txt'}: frame {frame}: the camera "
                                "moved relative to the LiDAR (more than 0.1 mm / 1e-4 rad)")
+            width, height = windows[channel][2:] if cropping else camera.size
             readings.append((channel, f"samples/{channel}/{scene_name}__{vehicle}__{channel}__{frame_id}.png", "png",
-                             camera.width, camera.height, calibrated[channel]["token"]))
-            place_image(source, out / readings[-1][1], options.images)
+                             width, height, calibrated[channel]["token"]))
+            if cropping:
+                write_png(crops[channel], out / readings[-1][1])
+            else:
+                place_image(source, out / readings[-1][1], options.images)
         write_lidar(points, out / readings[0][1])
+        ego_pose = pose_record(world_from_lidar)
         for channel, filename, fileformat, width, height, cs_token in readings:
             pose_token = token("ego_pose", DATASET, plan.source, frame_id, channel)
-            tables["ego_pose"].append({"token": pose_token, "timestamp": stamp, **pose_record(world_from_lidar)})
+            tables["ego_pose"].append({"token": pose_token, "timestamp": stamp, **ego_pose})
             chains[channel].append({
                 "token": token("sample_data", DATASET, plan.source, frame_id, channel), "sample_token": sample_token,
                 "ego_pose_token": pose_token, "calibrated_sensor_token": cs_token, "filename": filename,

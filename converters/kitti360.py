@@ -12,6 +12,8 @@ category names = the 10 detection classes (the ``kitti360`` evaluation preset ma
 attribute per box, ``dynamic.static`` or ``dynamic.dynamic``; frames dropped by ``--subsample`` are not kept as
 sweeps; reflectance is stored unscaled; camera sample_data carry their own timestamps and the frame's pose
 (KITTI-360 has one pose per frame); the perspective cameras and the SICK are not converted.
+Images are linked, copied or, with ``--images crop WxH``, cut to the band around each fisheye's horizon
+(:mod:`converters.image_crop`, recorded in ``camera_model["image_crop"]``).
 """
 from __future__ import annotations
 
@@ -24,6 +26,7 @@ import numpy as np
 import calibkit
 from calibkit.io.kitti360_calib import read_transforms
 from converters.boxes import box_parameters, count_points_in_boxes
+from converters.image_crop import crop_window, cropped_record, read_window, write_png
 from converters.kitti360_source import BadInput, read_bboxes, read_poses, read_scan, read_timestamps, read_windows
 from converters.nuscenes_store import (attribute_rows, category_rows, link_chain, log_and_map, pose_record, token,
                                        yaw_quaternion)
@@ -83,6 +86,22 @@ class SequenceData:
     lidar_stamps: list          # µs per frame (None = dropped)
     camera_stamps: dict         # channel -> list
     objects: tuple              # XmlObject, class known
+    boxes: tuple                # per object: (translation, size [w, l, h], rotation) of its annotation rows
+    timestamps: np.ndarray      # (K,) per object: frame, -1 = static
+    transforms: np.ndarray      # (K, 4, 4) per object: world <- unit cube
+    min_points: np.ndarray      # (K,) per object: a static box needs more scan points than this
+
+
+def sequence_arrays(objects: list) -> dict:
+    """The per-object fields of :class:`SequenceData` that do not depend on the frame, computed once."""
+    boxes = []
+    for obj in objects:
+        centre, (length, width, height), yaw = box_parameters(obj.transform)
+        boxes.append(([float(v) for v in centre], [float(width), float(length), float(height)], yaw_quaternion(yaw)))
+    return {"boxes": tuple(boxes), "timestamps": np.array([o.timestamp for o in objects], dtype=np.int64),
+            "transforms": np.array([o.transform for o in objects], dtype=np.float64).reshape(-1, 4, 4),
+            "min_points": np.array([STATIC_MIN_POINTS.get(LABELS[o.kitti_id][0], STATIC_MIN_POINTS_DEFAULT)
+                                    for o in objects], dtype=np.int64)}
 
 
 def sequence_dir(root: Path, kind: str, sequence: str) -> Path:
@@ -115,12 +134,14 @@ def load_sequence(root: Path, sequence: str) -> SequenceData:
                            f"{obj.timestamp}: field 'transform': non-positive box size {np.round(size, 6).tolist()}")
         objects.append(obj)
     return SequenceData(read_poses(sequence_dir(root, "data_poses", sequence) / "poses.txt"), lidar_stamps,
-                        camera_stamps, tuple(objects))
+                        camera_stamps, tuple(objects), **sequence_arrays(objects))
 
 
-def plan_scenes(root: Path, subsample: int = 1) -> list[ScenePlan]:
+def plan_scenes(root: Path, subsample: int = 1, skip_bad: bool = False) -> list[ScenePlan]:
     """Scenes (one per clipped annotation window) with their frames; training scenes keep every ``subsample``-th
-    frame starting with the first (C7), validation scenes all."""
+    frame starting with the first (C7), validation scenes all. A sequence with bad poses, timestamps or boxes stops
+    the planning, or with ``skip_bad`` gives its scenes that error."""
+    load_calibration(root)                  # dataset-level: bad calibration stops even with skip_bad
     windows = sorted(read_windows(root), key=lambda w: (w.sequence, w.start, w.end))
     plans, last_end = [], {}
     for window in windows:
@@ -128,19 +149,34 @@ def plan_scenes(root: Path, subsample: int = 1) -> list[ScenePlan]:
         last_end[window.sequence] = max(window.end, last_end.get(window.sequence, -1))
         if start > window.end:
             continue
-        data = load_sequence(root, window.sequence)
+        name = f"kitti360-{window.sequence.split('_')[-2]}-{start:010d}-{window.end:010d}"
+        try:
+            data = load_sequence(root, window.sequence)
+        except BadInput as error:
+            if not skip_bad:
+                raise
+            plans.append(ScenePlan(name, SPLIT_NAMES[window.split], window.sequence, (), str(error)))
+            continue
         frames = [f for f in range(start, window.end + 1)
                   if f in data.poses and f < len(data.lidar_stamps) and data.lidar_stamps[f] is not None]
         if window.split == "train":
             frames = frames[::subsample]
         if frames:
-            number = window.sequence.split("_")[-2]
-            plans.append(ScenePlan(f"kitti360-{number}-{start:010d}-{window.end:010d}", SPLIT_NAMES[window.split],
-                                   window.sequence, tuple(frames)))
+            plans.append(ScenePlan(name, SPLIT_NAMES[window.split], window.sequence, tuple(frames)))
     return plans
 
 
-def shared_tables(root: Path) -> dict:
+def crop_windows(root: Path, crop: tuple[int, int] | None) -> dict:
+    """channel -> ``(x0, y0, w, h)`` of ``--images crop`` (:mod:`converters.image_crop`); {} without a crop."""
+    if crop is None:
+        return {}
+    calibration = load_calibration(root)
+    return {channel: crop_window(camera, calibration.ego_from_camera[channel], crop,
+                                 f"{root / 'calibration' / (FISHEYES[channel] + '.yaml')} ({channel})")
+            for channel, camera in calibration.cameras.items()}
+
+
+def shared_tables(root: Path, windows: dict) -> dict:
     calibration = load_calibration(root)
     sensors = [{"token": token("sensor", DATASET, LIDAR), "channel": LIDAR, "modality": "lidar"}]
     calibrated = [dict(token=token("calibrated_sensor", DATASET, LIDAR), sensor_token=sensors[0]["token"],
@@ -148,8 +184,11 @@ def shared_tables(root: Path) -> dict:
     for channel, camera in calibration.cameras.items():
         sensors.append({"token": token("sensor", DATASET, channel), "channel": channel, "modality": "camera"})
         intrinsic = [[camera.gamma1, 0.0, camera.u0], [0.0, camera.gamma2, camera.v0], [0.0, 0.0, 1.0]]
+        model = camera_model(camera)
+        if channel in windows:
+            model, intrinsic = cropped_record(model, intrinsic, windows[channel])
         calibrated.append(dict(token=token("calibrated_sensor", DATASET, channel), sensor_token=sensors[-1]["token"],
-                               camera_intrinsic=intrinsic, camera_model=camera_model(camera),
+                               camera_intrinsic=intrinsic, camera_model=model,
                                **pose_record(calibration.ego_from_camera[channel])))
     return {"sensor": sensors, "calibrated_sensor": calibrated, "category": category_rows(CLASSES),
             "attribute": attribute_rows(ATTRIBUTES)}
@@ -166,20 +205,15 @@ def lidar_filename(sequence: str, frame: int) -> str:
 
 
 def frame_boxes(data: SequenceData, frame: int, scan: np.ndarray, world_from_velo: np.ndarray):
-    """(object, num_lidar_pts) of the boxes assigned to ``frame``."""
-    velo_from_world = np.linalg.inv(world_from_velo)
-    candidates = [o for o in data.objects if o.timestamp in (frame, -1)]
-    in_velo = np.array([velo_from_world @ o.transform for o in candidates]).reshape(-1, 4, 4)
+    """(object index, num_lidar_pts) of the boxes assigned to ``frame``, in the order of ``data.objects``."""
+    selected = np.flatnonzero((data.timestamps == frame) | (data.timestamps == -1))
+    in_velo = np.linalg.inv(world_from_velo) @ data.transforms[selected]
+    static = data.timestamps[selected] == -1
+    selected, in_velo = (v[~static | (np.linalg.norm(in_velo[:, :3, 3], axis=1) <= STATIC_RANGE_M)]
+                         for v in (selected, in_velo))
     counts = count_points_in_boxes(scan[:, :3], in_velo)
-    out = []
-    for obj, transform, count in zip(candidates, in_velo, counts):
-        if obj.timestamp == -1:
-            label = LABELS[obj.kitti_id][0]
-            if np.linalg.norm(transform[:3, 3]) > STATIC_RANGE_M or \
-                    count <= STATIC_MIN_POINTS.get(label, STATIC_MIN_POINTS_DEFAULT):
-                continue
-        out.append((obj, int(count)))
-    return out
+    keep = (data.timestamps[selected] != -1) | (counts > data.min_points[selected])
+    return [(int(i), int(c)) for i, c in zip(selected[keep], counts[keep])]
 
 
 def convert_scene(root: Path, out: Path, plan: ScenePlan, options: Options) -> SceneResult:
@@ -188,7 +222,8 @@ def convert_scene(root: Path, out: Path, plan: ScenePlan, options: Options) -> S
     calibration = load_calibration(root)
     result = SceneResult(tables={name: [] for name in ("sample", "sample_data", "ego_pose", "sample_annotation",
                                                        "instance", "scene", "log", "map")})
-    result.tables.update(shared_tables(root))
+    windows = crop_windows(root, options.crop if options.images == "crop" else None)
+    result.tables.update(shared_tables(root, windows))
     log, map_record = log_and_map(plan.source, "annieway", plan.source[:10], "karlsruhe")
     result.tables["log"].append(log)
     result.tables["map"].append(map_record)
@@ -200,7 +235,7 @@ def convert_scene(root: Path, out: Path, plan: ScenePlan, options: Options) -> S
     for frame in plan.frames:
         try:
             scan = read_scan(velo_dir / f"{frame:010d}.bin")
-            images = {}
+            images, crops = {}, {}
             for channel, name in FISHEYES.items():
                 if data.camera_stamps[channel][frame] is None:
                     raise BadInput(f"{sequence_dir(root, 'data_2d_raw', plan.source) / name / 'timestamps.txt'}:"
@@ -209,6 +244,9 @@ def convert_scene(root: Path, out: Path, plan: ScenePlan, options: Options) -> S
                     f"{frame:010d}.png"
                 if not images[channel].is_file():
                     raise BadInput(f"{images[channel]}: missing image")
+                if windows:
+                    crops[channel] = read_window(images[channel], calibration.cameras[channel].size,
+                                                 windows[channel])
         except BadInput as error:
             if not options.skip_bad:
                 raise
@@ -221,38 +259,43 @@ def convert_scene(root: Path, out: Path, plan: ScenePlan, options: Options) -> S
         readings = [(LIDAR, stamp, lidar_filename(plan.source, frame), "pcd", 0, 0)]
         for channel, source in images.items():
             camera = calibration.cameras[channel]
+            width, height = windows[channel][2:] if windows else camera.size
             readings.append((channel, data.camera_stamps[channel][frame],
-                             f"samples/{channel}/{plan.source}__{channel}__{frame:010d}.png", "png", camera.width,
-                             camera.height))
-            place_image(source, out / readings[-1][2], options.images)
+                             f"samples/{channel}/{plan.source}__{channel}__{frame:010d}.png", "png", width, height))
+            if windows:
+                write_png(crops[channel], out / readings[-1][2])
+            else:
+                place_image(source, out / readings[-1][2], options.images)
         write_lidar(scan, out / readings[0][2])
+        ego_pose = pose_record(world_from_ego)
         for channel, time_us, filename, fileformat, width, height in readings:
             pose_token = token("ego_pose", DATASET, plan.source, frame, channel)
-            result.tables["ego_pose"].append({"token": pose_token, "timestamp": time_us, **pose_record(world_from_ego)})
+            result.tables["ego_pose"].append({"token": pose_token, "timestamp": time_us, **ego_pose})
             chains[channel].append({
                 "token": token("sample_data", DATASET, plan.source, frame, channel), "sample_token": sample_token,
                 "ego_pose_token": pose_token, "calibrated_sensor_token": token("calibrated_sensor", DATASET, channel),
                 "filename": filename, "fileformat": fileformat, "width": width, "height": height,
                 "timestamp": time_us, "is_key_frame": True})
         world_from_velo = data.poses[frame] @ np.linalg.inv(FLU_FROM_FRD) @ calibration.ego_from_velo
-        for obj, count in frame_boxes(data, frame, scan, world_from_velo):
-            instances.setdefault((obj.kitti_id, obj.instance_id), []).append((sample_token, obj, count))
+        for index, count in frame_boxes(data, frame, scan, world_from_velo):
+            obj = data.objects[index]
+            instances.setdefault((obj.kitti_id, obj.instance_id), []).append((sample_token, index, count))
     link_chain(samples)
     for rows in chains.values():
         link_chain(rows)
         result.tables["sample_data"].extend(rows)
     result.tables["sample"] = samples
+    attributes = [token("attribute", name) for name in ATTRIBUTES[:2]]
     for (kitti_id, instance_id), boxes in sorted(instances.items()):
         instance_token = token("instance", DATASET, plan.name, kitti_id, instance_id)
         rows = []
-        for sample_token, obj, count in boxes:
-            centre, (length, width, height), yaw = box_parameters(obj.transform)
+        for sample_token, index, count in boxes:
+            translation, size, rotation = data.boxes[index]
             rows.append({"token": token("sample_annotation", DATASET, plan.name, kitti_id, instance_id, sample_token),
                          "sample_token": sample_token, "instance_token": instance_token,
-                         "attribute_tokens": [token("attribute", ATTRIBUTES[int(obj.timestamp >= 0)])],
-                         "visibility_token": VISIBILITY_TOKEN, "translation": [float(v) for v in centre],
-                         "size": [float(width), float(length), float(height)], "rotation": yaw_quaternion(yaw),
-                         "num_lidar_pts": count, "num_radar_pts": 0})
+                         "attribute_tokens": [attributes[int(data.objects[index].timestamp >= 0)]],
+                         "visibility_token": VISIBILITY_TOKEN, "translation": list(translation), "size": list(size),
+                         "rotation": list(rotation), "num_lidar_pts": count, "num_radar_pts": 0})
         link_chain(rows)
         result.tables["sample_annotation"].extend(rows)
         result.tables["instance"].append({"token": instance_token,

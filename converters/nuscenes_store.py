@@ -8,6 +8,7 @@ records such as sensors, calibrations, logs and maps are de-duplicated by token 
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import uuid
 from pathlib import Path
@@ -23,6 +24,7 @@ TABLES = ("attribute", "calibrated_sensor", "category", "ego_pose", "instance", 
 SHARED_TABLES = ("attribute", "calibrated_sensor", "category", "log", "map", "sensor", "visibility")
 FRAGMENTS = ".fragments"
 TOKEN_NAMESPACE = uuid.uuid5(uuid.NAMESPACE_URL, "https://github.com/ga-hf/converters")
+NAMESPACE_BYTES = TOKEN_NAMESPACE.bytes
 VISIBILITY = ({"token": "1", "level": "v0-40", "description": "visibility of whole object is between 0 and 40%"},
               {"token": "2", "level": "v40-60", "description": "visibility of whole object is between 40 and 60%"},
               {"token": "3", "level": "v60-80", "description": "visibility of whole object is between 60 and 80%"},
@@ -30,8 +32,12 @@ VISIBILITY = ({"token": "1", "level": "v0-40", "description": "visibility of who
 
 
 def token(*keys) -> str:
-    """Deterministic 32-hex token: uuid5 of the stable keys joined by '/'."""
-    return uuid.uuid5(TOKEN_NAMESPACE, "/".join(str(k) for k in keys)).hex
+    """Deterministic 32-hex token: uuid5 of the stable keys joined by '/' (RFC 4122 bits set on the SHA-1 digest
+    directly, as ``uuid.uuid5(TOKEN_NAMESPACE, name).hex`` but without building a UUID object)."""
+    digest = bytearray(hashlib.sha1(NAMESPACE_BYTES + "/".join(map(str, keys)).encode()).digest()[:16])
+    digest[6] = (digest[6] & 0x0F) | 0x50
+    digest[8] = (digest[8] & 0x3F) | 0x80
+    return digest.hex()
 
 
 def orthonormal(rotation: np.ndarray) -> np.ndarray:

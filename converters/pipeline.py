@@ -1,10 +1,15 @@
 """Running a conversion: scene planning, sharding, resuming, workers, progress, merge and the report.
 
-A dataset module provides ``plan_scenes(source, subsample) -> [ScenePlan]`` (``name``, ``split``, ``frames``) and
-``convert_scene(source, out, plan, options) -> SceneResult`` (``tables``, ``skipped``). Scenes are the unit of work:
+A dataset module provides ``plan_scenes(source, subsample, skip_bad) -> [ScenePlan]`` (``name``, ``split``,
+``frames``; with ``skip_bad`` a scene whose sequence-level input is bad is planned with its ``error``) and
+``convert_scene(source, out, plan, options) -> SceneResult`` (``tables``, ``skipped``). With ``--skip-bad`` a bad
+frame is skipped by the dataset module, a bad scene or sequence here (listed with ``"frame": null`` in the report);
+without it either stops the run. Scenes are the unit of work:
 ``--shard I/N`` (0 <= I < N) takes every N-th scene of the sorted plan starting at I; each finished scene is committed
 as a fragment (:mod:`converters.nuscenes_store`), so ``--resume`` skips it; the run that finds every fragment present
-merges them into the store and writes ``conversion_report.json``.
+merges them into the store and writes ``conversion_report.json``. Every run records its plan (dataset, version, all
+scene names, options) in ``OUT/.plan.json``, so shards converted into separate folders can be joined by
+:mod:`converters.merge_cli`.
 """
 from __future__ import annotations
 
@@ -20,9 +25,11 @@ from pathlib import Path
 from tqdm import tqdm
 
 from calibkit.cli_support import UserError, atomic_write_text
-from converters.nuscenes_store import FRAGMENTS, fragment_done, merge_fragments, write_fragment
+from converters.nuscenes_store import FRAGMENTS, dumps, fragment_done, merge_fragments, write_fragment
+from converters.work import BadInput, SceneResult
 
 REPORT = "conversion_report.json"
+PLAN = ".plan.json"
 
 
 @dataclass(frozen=True)
@@ -68,8 +75,17 @@ def _remove_temporaries(out: Path) -> None:
 
 
 def _convert(job):
+    """Convert one scene; with ``--skip-bad`` a scene-level bad input (found while planning or converting) becomes
+    an empty fragment that lists it."""
     module_name, source, out, plan, options = job
-    return plan, importlib.import_module(module_name).convert_scene(source, out, plan, options)
+    try:
+        if plan.error:
+            raise BadInput(plan.error)
+        return plan, importlib.import_module(module_name).convert_scene(source, out, plan, options)
+    except BadInput as error:
+        if not options.skip_bad:
+            raise
+        return plan, SceneResult(tables={}, skipped=[{"scene": plan.name, "frame": None, "error": str(error)}])
 
 
 def convert(module, source: Path, out: Path, run: RunOptions, options) -> dict | None:
@@ -77,9 +93,12 @@ def convert(module, source: Path, out: Path, run: RunOptions, options) -> dict |
     _check_paths(source, out, run)
     out.mkdir(parents=True, exist_ok=True)
     _remove_temporaries(out)
-    plans = sorted(module.plan_scenes(source, run.subsample), key=lambda p: p.name)
+    plans = sorted(module.plan_scenes(source, run.subsample, options.skip_bad), key=lambda p: p.name)
     if not plans:
         raise UserError(f"{source}: nothing to convert (no frames in the dataset's split lists)")
+    record_plan(out, {"dataset": module.DATASET, "version": run.version, "scenes": [p.name for p in plans],
+                      "options": {"subsample": run.subsample, "images": options.images,
+                                  "crop": list(options.crop) if options.crop else None}})
     index, count = run.shard
     todo = [p for p in plans[index::count] if not fragment_done(out, p.name)]
     jobs = [(module.__name__, source, out, plan, options) for plan in todo]
@@ -93,10 +112,41 @@ def convert(module, source: Path, out: Path, run: RunOptions, options) -> dict |
     remaining = [p.name for p in plans if not fragment_done(out, p.name)]
     if remaining:
         print(f"{module.DATASET}: shard {index}/{count} done; {len(remaining)} of {len(plans)} scenes remain for "
-              "other shards (the last shard, or a run with --resume, merges the store)")
+              "other shards (the last shard, a run with --resume, or convertkit merge of shard folders merges the "
+              "store)")
         return None
-    tables, skipped = merge_fragments(out, run.version, [p.name for p in plans])
-    report = summary(tables, module.DATASET, run.version, skipped)
+    return finish(out, module.DATASET, run.version, [p.name for p in plans])
+
+
+def record_plan(out: Path, plan: dict) -> None:
+    """Write the run's plan (dataset, version, every scene name, the options that shape the store) as
+    ``OUT/.plan.json``, or check that it equals the plan an earlier run or shard recorded there."""
+    path = out / PLAN
+    if path.is_file():
+        if read_plan(out) != plan:
+            raise UserError(f"{path}: this folder holds a conversion with another dataset, version, scene list, "
+                            "--subsample or --images; use a new output folder")
+        return
+    atomic_write_text(path, dumps(plan))
+
+
+def read_plan(out: Path) -> dict:
+    path = out / PLAN
+    try:
+        plan = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise UserError(f"{path}: missing; not a convertkit output folder") from None
+    except (OSError, ValueError) as error:
+        raise UserError(f"{path}: unreadable plan ({error})") from None
+    if not isinstance(plan, dict) or set(plan) != {"dataset", "version", "scenes", "options"}:
+        raise UserError(f"{path}: field 'dataset', 'version', 'scenes' or 'options' missing")
+    return plan
+
+
+def finish(out: Path, dataset: str, version: str, scene_names: list[str]) -> dict:
+    """Merge every scene fragment into the store, write and print ``conversion_report.json``."""
+    tables, skipped = merge_fragments(out, version, scene_names)
+    report = summary(tables, dataset, version, skipped)
     atomic_write_text(out / REPORT, json.dumps(report, indent=1, sort_keys=True) + "\n")
     print(format_summary(report))
     return report

@@ -1,4 +1,5 @@
-"""Writing sensor files into a store: 5-float LIDAR_TOP ``.pcd.bin`` (C2) and linked or copied images, atomically."""
+"""Writing sensor files into a store: 5-float LIDAR_TOP ``.pcd.bin`` (C2) and linked or copied images, atomically
+(cropped images: :mod:`converters.image_crop`)."""
 from __future__ import annotations
 
 from pathlib import Path

@@ -8,7 +8,7 @@ import numpy as np
 
 from calibkit.cli_support import UserError
 
-IMAGE_MODES = ("link", "copy")
+IMAGE_MODES = ("link", "copy", "crop")
 
 
 class BadInput(UserError):
@@ -21,11 +21,13 @@ class ScenePlan:
     split: str                 # store split name (datasets.md C4)
     source: str                # dataset-specific source unit (KITTI-360 sequence, Fisheye3DOD scene folder, ...)
     frames: tuple              # frame keys in time order
+    error: str = ""            # bad input of the whole scene found while planning (--skip-bad): nothing to convert
 
 
 @dataclass(frozen=True)
 class Options:
     images: str = "link"       # one of IMAGE_MODES
+    crop: tuple[int, int] | None = None   # (w, h) of the stored images when images == "crop"
     skip_bad: bool = False
     calibration: Path | None = None   # camera calibration file replacing a dataset's default model (Dur360BEV)
 

@@ -49,6 +49,7 @@ def test_rerun_is_byte_identical_and_source_is_never_written(kitti360_replica, k
 def test_copied_images_equal_the_sources(kitti360_replica, kitti360_store, tmp_path):
     assert convert(kitti360_replica, tmp_path / "copy", "--images", "copy") == 0
     linked, copied = snapshot(kitti360_store), snapshot(tmp_path / "copy")
+    assert linked.pop(".plan.json") != copied.pop(".plan.json")     # the plan records the image mode
     assert linked == copied
     assert not any(p.is_symlink() for p in (tmp_path / "copy").rglob("*"))
 
