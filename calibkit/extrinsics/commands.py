@@ -23,7 +23,8 @@ from calibkit.extrinsics.report import write_report
 from calibkit.extrinsics.rigid import matrix, to_record
 from calibkit.io import load_camera
 
-METHODS = {"correspondences": "calibkit.extrinsics.correspondences"}
+METHODS = {"correspondences": "calibkit.extrinsics.correspondences", "board": "calibkit.extrinsics.board",
+           "targetless": "calibkit.extrinsics.targetless"}
 MAX_OVERLAYS = 4
 
 
@@ -73,7 +74,8 @@ def _request(args) -> ExtrinsicRequest:
             raise UserError("--lidar and --images: give both scans and images (they pair by file name)")
         frames = tuple(pair_frames(args.lidar, image_sets))
     return ExtrinsicRequest(cameras, frames, tuple(args.pairs or ()),
-                            parse_pattern(args.pattern) if args.pattern else None, args.square)
+                            parse_pattern(args.pattern) if args.pattern else None, args.square,
+                            objective=args.objective)
 
 
 def _write_overlays(out: Path, request: ExtrinsicRequest, results) -> list[str]:
@@ -144,8 +146,10 @@ def add_commands(commands) -> None:
     sub.add_argument("--pairs", nargs="+", metavar="PAIRS.json",
                      help='correspondences, one file per camera: {"pairs": [{"pixel": [u, v], "lidar": [x, y, z]}]}')
     sub.add_argument("--init", action="append", metavar="x,y,z,roll,pitch,yaw",
-                     help="starting camera pose in the LiDAR frame (metres, degrees); repeat once per camera")
+                     help="starting camera pose in the LiDAR frame (metres, degrees); repeat once per camera; "
+                          "write --init=-1,... when the first value is negative")
     sub.add_argument("--pattern", help="board inner corners COLSxROWS (board method)")
     sub.add_argument("--square", type=float, help="board square size in metres (board method)")
+    sub.add_argument("--objective", choices=("edges", "mi"), default="edges", help="targetless objective")
     sub.add_argument("--radial-only", action="store_true", help="MEI: ignore p1, p2 (KITTI-360 convention)")
     sub.add_argument("--out", required=True, help="output folder")

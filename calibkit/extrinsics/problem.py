@@ -29,6 +29,7 @@ class ExtrinsicRequest:
     pairs_files: tuple[str, ...] = ()  # one PAIRS.json per camera (correspondences)
     pattern: tuple[int, int] | None = None   # board inner corners (cols, rows), OpenCV's convention
     square: float | None = None              # board square size, metres
+    objective: str = "edges"                 # targetless: "edges" (distance transform) or "mi"
 
 
 @dataclass
