@@ -5,7 +5,11 @@ The paper's orderings are printed as ratios measured in this run: fusion / LiDAR
 polar / Cartesian (DAP-BEVDet over BEVDet). Whatever they come out as is what is reported.
 
     python bench/train_small.py --data STORE [--train-split kitti360_train] [--val-split kitti360_val]
-        [--size small] [--steps 400] [--batch-size 2] [--out bench-output/train_small]
+        [--size small] [--steps 200] [--batch-size 2] [--out bench-output/train_small]
+
+The size's training recipe (``fusion.configs.TRAINING``) sets the learning rate and warm-up. Single-thread step
+times on the small size are about 1.0 s (GA-HF) and 0.55 s (CenterPoint), so the default 200 steps of the four models
+take roughly 10 minutes on 2 free cores.
 """
 from __future__ import annotations
 
@@ -28,15 +32,18 @@ def free_cores() -> int:
 
 
 def run(name: str, args) -> dict:
-    from fusion.configs import build_config
+    from fusion.configs import TRAINING, build_config
     from fusion.data.dataset import Augmentation, StoreDataset
     from fusion.inference import evaluate_submission, predict_submission
     from fusion.training.loop import TrainOptions, train
 
     config = build_config(name, args.dataset, args.size)
     dataset = StoreDataset(args.data, args.train_split, config, augment=Augmentation())
-    options = TrainOptions(total_steps=args.steps, batch_size=args.batch_size, lr=args.lr,
-                           warmup_steps=min(100, args.steps // 5), checkpoint_every=args.steps, seed=args.seed,
+    recipe = TRAINING[args.size]
+    options = TrainOptions(total_steps=args.steps, batch_size=args.batch_size,
+                           lr=recipe["lr"] if args.lr is None else args.lr,
+                           warmup_steps=min(recipe["warmup_steps"], args.steps // 5), checkpoint_every=args.steps,
+                           seed=args.seed,
                            precise_bn_batches=min(20, len(dataset) // args.batch_size))
     result = train(config, dataset, Path(args.out) / name, options)
     validation = StoreDataset(args.data, args.val_split, config)
@@ -57,9 +64,9 @@ def main() -> int:
     parser.add_argument("--train-split", default="kitti360_train")
     parser.add_argument("--val-split", default="kitti360_val")
     parser.add_argument("--size", default="small", choices=("tiny", "small", "full"))
-    parser.add_argument("--steps", type=int, default=400)
+    parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--batch-size", type=int, default=2)
-    parser.add_argument("--lr", type=float, default=1e-3)
+    parser.add_argument("--lr", type=float, help="peak learning rate (default: the size's recipe)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="bench-output/train_small")
     args = parser.parse_args()

@@ -21,7 +21,7 @@ from pathlib import Path
 from calibkit.cli_support import ArgumentParser, UserError, atomic_write_text, run_cli
 
 from fusion.config import ConfigError, DetectorConfig, load_config_file
-from fusion.configs import DATASETS, SIZES, VARIANTS, build_config
+from fusion.configs import DATASETS, SIZES, TRAINING, VARIANTS, build_config
 
 
 def main(argv=None) -> int:
@@ -44,13 +44,15 @@ def _parser() -> ArgumentParser:
     train.add_argument("--max-steps", type=int, help="schedule length in steps (default: --epochs over the split)")
     train.add_argument("--epochs", type=int, default=20)
     train.add_argument("--batch-size", type=int, default=2)
-    train.add_argument("--lr", type=float, default=1e-4)
+    train.add_argument("--lr", type=float, help="peak learning rate (default: the size's recipe, 1e-4 for full)")
     train.add_argument("--weight-decay", type=float, default=0.01)
-    train.add_argument("--warmup-steps", type=int, default=500)
+    train.add_argument("--warmup-steps", type=int, help="linear warm-up steps (default: the size's recipe)")
     train.add_argument("--grad-clip", type=float, default=35.0)
     train.add_argument("--checkpoint-every", type=int, default=500)
     train.add_argument("--validate-every", type=int, default=0, help="steps between validations (0 = never)")
-    train.add_argument("--precise-bn", type=int, default=0, help="batches for re-estimating BN statistics at the end")
+    train.add_argument("--precise-bn", type=int, help="batches for re-estimating BN statistics at the end "
+                                                      "(default: the size's recipe, 0 for full)")
+    train.add_argument("--sync-bn", action="store_true", help="SyncBatchNorm across torchrun processes (CUDA)")
     train.add_argument("--no-augment", action="store_true")
     train.add_argument("--workers", type=int, default=0)
     train.add_argument("--seed", type=int, default=0)
@@ -183,11 +185,15 @@ def _train(args) -> int:
             raise
     device = _distributed(args.device)
     steps = args.max_steps or args.epochs * max(1, len(dataset) // args.batch_size)
-    options = TrainOptions(total_steps=steps, batch_size=args.batch_size, lr=args.lr, weight_decay=args.weight_decay,
-                           warmup_steps=args.warmup_steps, grad_clip=args.grad_clip,
+    recipe = TRAINING[config.size]
+    options = TrainOptions(total_steps=steps, batch_size=args.batch_size,
+                           lr=recipe["lr"] if args.lr is None else args.lr, weight_decay=args.weight_decay,
+                           warmup_steps=recipe["warmup_steps"] if args.warmup_steps is None else args.warmup_steps,
+                           grad_clip=args.grad_clip,
                            checkpoint_every=args.checkpoint_every, validate_every=args.validate_every,
                            seed=args.seed, workers=args.workers, device=device,
-                           precise_bn_batches=args.precise_bn)
+                           precise_bn_batches=recipe["precise_bn_batches"] if args.precise_bn is None
+                           else args.precise_bn, sync_bn=args.sync_bn)
 
     def validate(model, step):
         if torch.distributed.is_initialized() and torch.distributed.get_rank() != 0:
@@ -277,6 +283,7 @@ def _attention(args) -> int:
 
 def _show(args) -> int:
     import cv2
+    import numpy as np
 
     from fusion.batch import collate
     from fusion.data.store import calibkit_camera
@@ -293,6 +300,11 @@ def _show(args) -> int:
         image = cv2.imread(str(record.filename), cv2.IMREAD_COLOR)
         if image is None:
             raise UserError(f"{record.filename}: image missing or unreadable")
+        if record.window is not None:  # a pre-cropped image goes back to its place in the calibrated source image
+            x0, y0, w, h = record.window
+            canvas = np.zeros((record.source_size[1], record.source_size[0], 3), image.dtype)
+            canvas[y0:y0 + h, x0:x0 + w] = image[:h, :w]
+            image = canvas
         views.append((record.channel, cv2.cvtColor(image, cv2.COLOR_BGR2RGB),
                       calibkit_camera(record.camera_model, record.channel), record.cam_to_ego))
     scene_figure(views, sample.points.numpy(), model.grid, sample.boxes.numpy(),

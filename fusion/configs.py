@@ -3,7 +3,8 @@
 ``build_config(name, dataset, size)``; ``size`` is ``tiny`` (unit tests), ``small`` (CPU demo) or ``full`` (paper
 scale: ResNet-50, SECOND sparse voxel encoder, SECOND + FPN [256, 256], paper crops, CenterPoint's nuScenes-style
 task groups). The CPU sizes group the classes into two CenterPoint tasks (large / small objects): the per-task
-sub-heads are full-resolution 3x3 convolutions and dominated the step time with six tasks.
+sub-heads are full-resolution 3x3 convolutions and dominated the step time with six tasks. ``TRAINING`` holds each
+size's optimiser recipe (the ``fusionkit train`` defaults).
 """
 from __future__ import annotations
 
@@ -42,16 +43,20 @@ DATASETS = {
 }
 
 SIZES = {
-    # scale: image side and BEV range relative to full; the rest are absolute widths
-    "tiny": {"scale": 4, "range_scale": 4, "width": 8, "fpn": 32, "cam_bev": 16, "depth_step": 1.5, "sectors": 32,
-             "pillars": (16,), "fused": 32, "decoder": DecoderConfig((16, 32), (1, 1), (1, 2), (32, 32), (1, 2)),
-             "shared": 16, "proposals": 50, "hidden": 32, "heads": 4, "ffn": 64},
-    "small": {"scale": 2, "range_scale": 2, "width": 16, "fpn": 64, "cam_bev": 32, "depth_step": 1.0, "sectors": 64,
-              "pillars": (32,), "fused": 64, "decoder": DecoderConfig((32, 64), (2, 2), (1, 2), (64, 64), (1, 2)),
-              "shared": 32, "proposals": 100, "hidden": 64, "heads": 4, "ffn": 128},
-    "full": {"scale": 1, "range_scale": 1, "width": 64, "fpn": 256, "cam_bev": 80, "depth_step": None, "sectors": 256,
-             "pillars": None, "fused": 256, "decoder": DecoderConfig(), "shared": 64, "proposals": 200,
-             "hidden": 128, "heads": 8, "ffn": 256},
+    # scale: image side relative to full; range_scale / cell_scale: BEV range divided by / cell multiplied by that
+    # factor (small keeps the full 51.2 m range on 1.6 m cells: the replica's cars lie 5-50 m out); the rest are
+    # absolute widths
+    "tiny": {"scale": 4, "range_scale": 4, "cell_scale": 1, "width": 8, "fpn": 32, "cam_bev": 16, "depth_step": 1.5,
+             "sectors": 32, "pillars": (16,), "fused": 32,
+             "decoder": DecoderConfig((16, 32), (1, 1), (1, 2), (32, 32), (1, 2)), "shared": 16,
+             "proposals": 50, "hidden": 32, "heads": 4, "ffn": 64},
+    "small": {"scale": 2, "range_scale": 1, "cell_scale": 2, "width": 16, "fpn": 64, "cam_bev": 32, "depth_step": 2.0,
+              "sectors": 64, "pillars": (32,), "fused": 64,
+              "decoder": DecoderConfig((32, 64), (2, 2), (1, 2), (64, 64), (1, 2)), "shared": 32,
+              "proposals": 100, "hidden": 64, "heads": 4, "ffn": 128},
+    "full": {"scale": 1, "range_scale": 1, "cell_scale": 1, "width": 64, "fpn": 256, "cam_bev": 80, "depth_step": None,
+             "sectors": 256, "pillars": None, "fused": 256, "decoder": DecoderConfig(),
+             "shared": 64, "proposals": 200, "hidden": 128, "heads": 8, "ffn": 256},
 }
 
 # name: (camera grid, ray model, LiDAR, fusion, head, decode in polar)
@@ -71,6 +76,14 @@ VARIANTS = {
 }
 
 
+# training recipe per size: the paper's lr 1e-4 with a 500-step warm-up suits its 20-epoch runs; the CPU sizes train
+# for a few hundred steps at most and need a larger rate, a short warm-up and a precise-BN pass at the end (the
+# pillar encoder's BN momentum 0.01 leaves the running statistics far from the data after ~100 steps)
+TRAINING = {"tiny": {"lr": 1e-3, "warmup_steps": 10, "precise_bn_batches": 4},
+            "small": {"lr": 2e-3, "warmup_steps": 20, "precise_bn_batches": 10},
+            "full": {"lr": 1e-4, "warmup_steps": 500, "precise_bn_batches": 0}}
+
+
 def _input_size(crop: tuple[int, int], scale: int) -> tuple[int, int]:
     """Crop scaled down by ``scale``, rounded down to the feature stride 16."""
     return tuple(max(16, (side // scale) // 16 * 16) for side in crop)
@@ -86,7 +99,7 @@ def build_config(name: str, dataset: str, size: str) -> DetectorConfig:
         raise ValueError(f"unknown size {size!r}; choose from {', '.join(SIZES)}")
     grid_kind, ray_model, with_lidar, fusion, head_kind, decode_in_polar = VARIANTS[name]
     data, preset = DATASETS[dataset], SIZES[size]
-    bev = BEVConfig(data["half_range"] / preset["range_scale"], data["cell"])
+    bev = BEVConfig(data["half_range"] / preset["range_scale"], data["cell"] * preset["cell_scale"])
 
     camera = None
     if grid_kind is not None:
@@ -96,8 +109,8 @@ def build_config(name: str, dataset: str, size: str) -> DetectorConfig:
             stop = start + step * math.ceil(bev.half_range * math.sqrt(2) / step)
         rings, rho_max = 64, 64 * data["cell"]
         if size != "full":  # rings that reach the grid corners, an even number for the stride-2 polar decoder
-            rings = 2 * math.ceil(bev.half_range * math.sqrt(2) / data["cell"] / 2)
-            rho_max = rings * data["cell"]
+            rings = 2 * math.ceil(bev.half_range * math.sqrt(2) / bev.cell / 2)
+            rho_max = rings * bev.cell
         camera = CameraConfig(_input_size(data["crop"], preset["scale"]), 2, preset["width"], preset["fpn"],
                               preset["cam_bev"], (start, stop, step), grid_kind, rings, rho_max, preset["sectors"],
                               ray_model, decode_in_polar)

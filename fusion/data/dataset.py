@@ -2,9 +2,13 @@
 
 Each camera image is cut to a full-width band of the network's aspect ratio (``band_centre`` = its vertical centre as
 a fraction of the height), resized to ``camera.input_size``, and described by the feature-level ray table of that
-crop/resize (calibkit). The BEV augmentation is one ego-frame similarity ``A`` (flip y, rotate about z, scale)
-applied to the points, the boxes *and* every camera-to-ego transform, so that lifted camera features land where the
-augmented LiDAR and boxes are; the images themselves are only colour-jittered.
+crop/resize (calibkit). A pre-cropped image (store record ``image_crop``) is a window of its source image: its crop
+is shifted by the window's origin and the table is built on the source image, whose calibration the record keeps.
+
+Training augmentation: one ego-frame similarity ``A`` (flip y, rotate about z, scale) applied to the points, the
+boxes *and* every camera-to-ego transform, so that lifted camera features land where the augmented LiDAR and boxes
+are; per image, a random zoom and shift of the crop window and a horizontal flip (image and ray table flipped
+together, so every feature pixel keeps the ray of the pixels it sees), and a colour jitter. No image rotation.
 """
 from __future__ import annotations
 
@@ -27,13 +31,17 @@ from fusion.training.loop import FrameDataset
 
 @dataclass(frozen=True)
 class Augmentation:
-    """Ranges of the random BEV similarity and the colour jitter (training only)."""
+    """Ranges of the random BEV similarity, the image window's zoom / shift / flip and the colour jitter (training
+    only)."""
 
     max_rotation: float = math.pi / 4
     scale: tuple[float, float] = (0.95, 1.05)
     flip: bool = True
     brightness: float = 0.2
     contrast: float = 0.2
+    image_zoom: tuple[float, float] = (1.0, 1.2)
+    image_shift: float = 0.05
+    image_flip: bool = True
 
 
 def band_crop(width: int, height: int, input_size: tuple[int, int], centre: float) -> tuple[int, int, int, int]:
@@ -41,6 +49,20 @@ def band_crop(width: int, height: int, input_size: tuple[int, int], centre: floa
     band = min(height, round(width * input_size[1] / input_size[0]))
     top = int(round(min(max(centre * height - band / 2, 0), height - band)))
     return 0, top, width, band
+
+
+def augment_window(rng: np.random.Generator, band: tuple[int, int, int, int], width: int, height: int,
+                   options: Augmentation) -> tuple[int, int, int, int]:
+    """Random ``(x0, y0, w, h)``: ``band`` zoomed by a factor in ``image_zoom`` (the window shrinks; never beyond
+    the image) and shifted by up to ``image_shift`` of its size, kept inside the ``width x height`` image."""
+    x0, y0, w, h = band
+    zoom = max(rng.uniform(*options.image_zoom), w / width, h / height)
+    new_w, new_h = max(1, round(w / zoom)), max(1, round(h / zoom))
+    centre_x = x0 + w / 2 + rng.uniform(-1, 1) * options.image_shift * new_w
+    centre_y = y0 + h / 2 + rng.uniform(-1, 1) * options.image_shift * new_h
+    left = int(round(min(max(centre_x - new_w / 2, 0), width - new_w)))
+    top = int(round(min(max(centre_y - new_h / 2, 0), height - new_h)))
+    return left, top, new_w, new_h
 
 
 def similarity(rng: np.random.Generator, options: Augmentation) -> np.ndarray:
@@ -152,7 +174,17 @@ class StoreDataset(FrameDataset):
             if image is None:
                 raise StoreError(f"{record.filename}: image missing or unreadable")
             height, width = image.shape[:2]
+            source_size, (dx, dy) = (width, height), (0, 0)
+            if record.window is not None:
+                if (width, height) != record.window[2:]:
+                    raise StoreError(f"{record.filename}: image is {width}x{height}, its record's image_crop window "
+                                     f"is {record.window[2]}x{record.window[3]}")
+                source_size, (dx, dy) = record.source_size, record.window[:2]
             crop = band_crop(width, height, cam.input_size, self.band_centre)
+            flip = False
+            if self.augment:
+                crop = augment_window(rng, crop, width, height, self.augment)
+                flip = self.augment.image_flip and rng.random() < 0.5
             x0, y0, w, h = crop
             patch = cv2.resize(image[y0:y0 + h, x0:x0 + w], cam.input_size, interpolation=cv2.INTER_AREA)
             patch = cv2.cvtColor(patch, cv2.COLOR_BGR2RGB).astype(np.float32) / 255.0
@@ -160,8 +192,10 @@ class StoreDataset(FrameDataset):
                 contrast = 1 + rng.uniform(-self.augment.contrast, self.augment.contrast)
                 brightness = rng.uniform(-self.augment.brightness, self.augment.brightness)
                 patch = np.clip((patch - 0.5) * contrast + 0.5 + brightness, 0.0, 1.0)
-            table, mask = feature_ray_table(self._camera(record), (width, height), crop, cam.input_size,
-                                            ImageBackbone.stride)
+            table, mask = feature_ray_table(self._camera(record), source_size, (x0 + dx, y0 + dy, w, h),
+                                            cam.input_size, ImageBackbone.stride, disk_cache=not self.augment)
+            if flip:  # mirrored columns: feature column j now sees what column w - 1 - j saw
+                patch, table, mask = np.ascontiguousarray(patch[:, ::-1]), table.flip(1), mask.flip(1)
             images.append(torch.from_numpy(patch).permute(2, 0, 1))
             rays.append(table)
             valid.append(mask)

@@ -1,7 +1,9 @@
 """Index of a nuScenes-format store (datasets.md §5): samples of a custom split and their sensor records.
 
 Only the JSON tables are read (no devkit). Camera records carry the project's ``camera_model`` (C3), in calibkit's
-dictionary form ``{model, width, height, parameters}`` or the flat ``{type, width, height, <parameters>}``.
+dictionary form ``{model, width, height, parameters}`` or the flat ``{type, width, height, <parameters>}``; a store
+written with ``convertkit ... --images crop WxH`` adds ``"image_crop": {"source_size": [W, H], "window": [x0, y0, w,
+h]}``: the image file is that window of the source image, the model's parameters stay those of the full source.
 """
 from __future__ import annotations
 
@@ -31,6 +33,8 @@ class CameraRecord:
     cam_to_ego: np.ndarray
     width: int
     height: int
+    source_size: tuple[int, int] | None = None
+    window: tuple[int, int, int, int] | None = None
 
 
 @dataclass(frozen=True)
@@ -127,9 +131,12 @@ class StoreIndex:
             if "camera_model" not in calibration:
                 raise StoreError(f"{self.folder / 'calibrated_sensor.json'}: record {calibration['token']!r}: "
                                  "field 'camera_model' missing")
-            cameras.append(CameraRecord(channel, self.dataroot / record["filename"], calibration["camera_model"],
+            model = dict(calibration["camera_model"])
+            where = f"{self.folder / 'calibrated_sensor.json'}: record {calibration['token']!r}"
+            source_size, window = image_crop(model.pop("image_crop", None), where)
+            cameras.append(CameraRecord(channel, self.dataroot / record["filename"], model,
                                         transform_matrix(calibration["translation"], calibration["rotation"]),
-                                        int(record["width"]), int(record["height"])))
+                                        int(record["width"]), int(record["height"]), source_size, window))
         lidar_calibration = self.calibrated[lidar["calibrated_sensor_token"]]
         pose = self.poses[lidar["ego_pose_token"]]
         annotations = tuple(self.sample_annotations.get(token, []))
@@ -152,6 +159,23 @@ class StoreIndex:
             return [float("nan")] * 2
         difference = np.array(last["translation"]) - np.array(first["translation"])
         return (difference[:2] / gap).tolist()
+
+
+def image_crop(record: dict | None, where: str):
+    """``(source_size, window)`` of a ``camera_model["image_crop"]`` record (``(None, None)`` without one)."""
+    if record is None:
+        return None, None
+    try:
+        source = tuple(int(v) for v in record["source_size"])
+        window = tuple(int(v) for v in record["window"])
+    except (KeyError, TypeError, ValueError):
+        raise StoreError(f"{where}: field 'camera_model.image_crop' needs 'source_size' [W, H] and 'window' "
+                         "[x0, y0, w, h]") from None
+    x0, y0, w, h = window if len(window) == 4 else (-1,) * 4
+    if len(source) != 2 or min(x0, y0) < 0 or w <= 0 or h <= 0 or x0 + w > source[0] or y0 + h > source[1]:
+        raise StoreError(f"{where}: field 'camera_model.image_crop': window {list(window)} does not fit the source "
+                         f"size {list(source)}")
+    return source, window
 
 
 def calibkit_camera(camera_model: dict, where: str):

@@ -20,7 +20,7 @@ def feature_size(input_size: tuple[int, int], stride: int) -> tuple[int, int]:
 
 
 def feature_ray_table(camera, image_size: tuple[int, int], crop, input_size: tuple[int, int],
-                      stride: int) -> tuple[torch.Tensor, torch.Tensor]:
+                      stride: int, disk_cache: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
     """Unit rays of the feature pixels of one camera.
 
     Args:
@@ -29,6 +29,7 @@ def feature_ray_table(camera, image_size: tuple[int, int], crop, input_size: tup
         crop: ``(x0, y0, w, h)`` cut from the raw image, or None.
         input_size: ``(w, h)`` the crop was resized to (the network input).
         stride: feature stride of the image backbone.
+        disk_cache: keep the table in calibkit's disk cache too (off for the random crops of augmentation).
 
     Returns:
         rays ``[h/stride, w/stride, 3]`` float32 unit rays in the camera frame (x right, y down, z forward) and
@@ -37,7 +38,7 @@ def feature_ray_table(camera, image_size: tuple[int, int], crop, input_size: tup
     import calibkit
 
     table = calibkit.ray_table(camera, image_size=tuple(image_size), crop=None if crop is None else tuple(crop),
-                               resize=feature_size(input_size, stride))
+                               resize=feature_size(input_size, stride), cache_dir=None if disk_cache else False)
     rays = torch.tensor(np.asarray(table.rays, dtype=np.float32))  # a copy: calibkit's tables are read-only
     valid = torch.tensor(np.asarray(table.valid, dtype=bool))
     return rays, valid

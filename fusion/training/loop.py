@@ -30,7 +30,8 @@ CHECKPOINT = "checkpoint.pt"
 @dataclass(frozen=True)
 class TrainOptions:
     """``total_steps`` is the schedule length; ``stop_at`` ends this invocation early (an interruption);
-    ``precise_bn_batches`` re-estimates the BN statistics over that many training batches once the schedule ends."""
+    ``precise_bn_batches`` re-estimates the BN statistics over that many training batches once the schedule ends;
+    ``sync_bn`` makes BatchNorm use the statistics of all ranks under DistributedDataParallel (CUDA only)."""
 
     total_steps: int
     batch_size: int = 2
@@ -45,6 +46,7 @@ class TrainOptions:
     device: str = "cpu"
     stop_at: int | None = None
     precise_bn_batches: int = 0
+    sync_bn: bool = False
     progress: bool = True
 
 
@@ -111,6 +113,10 @@ def train(config: DetectorConfig, dataset: FrameDataset, out_dir: str | Path, op
     rank = torch.distributed.get_rank() if distributed else 0
     world_size = torch.distributed.get_world_size() if distributed else 1
     model = Detector(config).to(device).train()
+    if options.sync_bn and world_size > 1:
+        if device.type != "cuda":
+            raise ValueError("sync_bn: torch's SyncBatchNorm runs on CUDA devices only; train on the CPU without it")
+        model = torch.nn.SyncBatchNorm.convert_sync_batchnorm(model)
     network = model
     if distributed:
         network = torch.nn.parallel.DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda"

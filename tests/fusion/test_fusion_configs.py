@@ -81,3 +81,15 @@ def test_polar_decoder_is_equivariant_to_azimuth_rolls():
         # and the detector uses exactly this path before the warp
         model.camera_bev = lambda batch: polar
         torch.testing.assert_close(model.bev_features(None), model.warp(base))
+
+
+@pytest.mark.parametrize("dataset", ["kitti360", "dur360bev", "fisheye3dod"])
+def test_small_grid_covers_the_evaluated_car_range(dataset):
+    from eval.api import resolve_config
+
+    config = build_config("ga_hf_c", dataset, "small")
+    car = {"kitti360": "car", "dur360bev": "car", "fisheye3dod": "Car"}[dataset]
+    assert config.bev.half_range >= resolve_config(dataset).class_range[car]  # every evaluated car can be found
+    grid = config.bev.grid()
+    assert grid.nx == grid.ny == 64  # a CPU-sized grid
+    assert config.camera.polar_rho_max >= config.bev.half_range * 2 ** 0.5  # the polar grid reaches its corners

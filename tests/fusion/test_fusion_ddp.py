@@ -1,4 +1,6 @@
 """Two CPU processes with the gloo backend train through DistributedDataParallel and stay in sync."""
+from pathlib import Path
+
 import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
@@ -16,12 +18,20 @@ def _worker(rank, world_size, store, out_dir):
         result = train(config, SyntheticFrames(config, frames=4), out_dir,
                        TrainOptions(total_steps=3, batch_size=1, lr=1e-3, warmup_steps=0, progress=False))
         torch.save({k: v.clone() for k, v in result["model"].state_dict().items()}, f"{out_dir}/rank{rank}.pt")
+        try:  # SyncBatchNorm has no CPU kernel: asking for it under gloo fails before any step, on every rank
+            train(config, SyntheticFrames(config, frames=4), f"{out_dir}/sync", TrainOptions(
+                total_steps=1, batch_size=1, warmup_steps=0, progress=False, sync_bn=True))
+        except ValueError as error:
+            Path(f"{out_dir}/sync_bn_rank{rank}.txt").write_text(str(error))
     finally:
         dist.destroy_process_group()
 
 
 def test_two_process_gloo_ddp(tmp_path):
     mp.spawn(_worker, args=(2, str(tmp_path / "store"), str(tmp_path)), nprocs=2, join=True)
+    for rank in (0, 1):
+        assert "SyncBatchNorm runs on CUDA devices only" in (tmp_path / f"sync_bn_rank{rank}.txt").read_text()
+    assert not (tmp_path / "sync").exists()
     first = torch.load(tmp_path / "rank0.pt", weights_only=True)
     second = torch.load(tmp_path / "rank1.pt", weights_only=True)
     start = torch.load(tmp_path / "checkpoint.pt", weights_only=True)

@@ -1,12 +1,16 @@
 """End to end through the CLI: a tiny GA-HF overfits a 4-frame store to car AP >= 0.9 (decode + eval package)."""
 import csv
 import json
+import shutil
 
 import pytest
 
 from eval.api import evaluate
 from fusion.cli import main
+from fusion.configs import TRAINING
+from fusion.training.checkpoint import load_checkpoint
 from fusion_store import write_store
+from test_fusion_image_crop import crop_store
 
 
 @pytest.fixture(scope="module")
@@ -57,6 +61,17 @@ def test_attention_and_show_figures(trained, capsys):
     assert "no sample with token 'nope'" in capsys.readouterr().err
 
 
+def test_show_puts_pre_cropped_images_back_in_the_source_frame(trained, tmp_path, capsys):
+    _, store, checkpoint = trained
+    cropped = tmp_path / "cropped"
+    shutil.copytree(store, cropped)
+    crop_store(cropped, (60, 180, 560, 320))
+    scene = tmp_path / "show.png"
+    assert main(["show", "--checkpoint", str(checkpoint), "--data", str(cropped), "--sample", "toy_a-1",
+                 "--out", str(scene)]) == 0
+    assert scene.stat().st_size > 20000 and "2 ground-truth boxes" in capsys.readouterr().out
+
+
 @pytest.mark.parametrize("argv,message", [
     (["test", "--checkpoint", "/no/such.pt", "--data", "/tmp", "--split", "x", "--out", "/tmp/r.json"],
      "checkpoint not found"),
@@ -80,11 +95,24 @@ def test_unknown_split_names_the_file_and_field(tmp_path, capsys):
 def test_missing_image_during_test_is_a_user_error(tmp_path, capsys, trained):
     _, store, checkpoint = trained
     broken = tmp_path / "store"
-    import shutil
-
     shutil.copytree(store, broken)
     (broken / "samples" / "CAM_LEFT" / "toy_a-2.jpg").unlink()
     assert main(["test", "--checkpoint", str(checkpoint), "--data", str(broken), "--split", "toy_a",
                  "--out", str(tmp_path / "r.json")]) == 2
     errors = [line for line in capsys.readouterr().err.splitlines() if line.startswith("fusionkit:")]
     assert len(errors) == 1 and "toy_a-2.jpg" in errors[0] and "unreadable" in errors[0]  # no traceback
+
+
+def test_train_defaults_come_from_the_size_recipe(tmp_path):
+    write_store(tmp_path / "store", scenes=(("toy_a", 2),))
+    common = ["train", "--config", "centerpoint", "--dataset", "kitti360", "--size", "tiny", "--data",
+              str(tmp_path / "store"), "--split", "toy_a", "--max-steps", "1", "--no-augment"]
+    assert main([*common, "--out", str(tmp_path / "recipe")]) == 0
+    assert main([*common, "--out", str(tmp_path / "given"), "--lr", "5e-4", "--warmup-steps", "3",
+                 "--precise-bn", "0"]) == 0
+    recipe = load_checkpoint(tmp_path / "recipe" / "checkpoint.pt")["options"]
+    given = load_checkpoint(tmp_path / "given" / "checkpoint.pt")["options"]
+    keys = ("lr", "warmup_steps", "precise_bn_batches")
+    assert [recipe[k] for k in keys] == [TRAINING["tiny"][k] for k in keys]
+    assert [given[k] for k in keys] == [5e-4, 3, 0]
+    assert TRAINING["full"]["lr"] == 1e-4  # the paper's rate at paper scale

@@ -60,7 +60,8 @@ def test_augmentation_moves_points_boxes_and_cameras_together(store):
     root, _ = store
     config = build_config("ga_hf_c", "kitti360", "tiny")
     plain = StoreDataset(root, "toy_all", config).load(1, seed=5)
-    augmented = StoreDataset(root, "toy_all", config, augment=Augmentation()).load(1, seed=5)
+    bev_only = Augmentation(image_zoom=(1.0, 1.0), image_shift=0.0, image_flip=False)
+    augmented = StoreDataset(root, "toy_all", config, augment=bev_only).load(1, seed=5)
     p0, p1 = plain.points[:, :3].double().numpy(), augmented.points[:, :3].double().numpy()
     # the similarity A fitted from the points
     design = np.column_stack([p0, np.ones(len(p0))])
