@@ -1,5 +1,5 @@
 """Simulator benchmark: a 1400x1400 KITTI-360 fisheye frame and a 64-beam scan, each against the bare open3d
-ray cast of the same rays (the floor any renderer on this BVH pays); optionally the 100-frame KITTI-360 replica.
+ray cast of every valid pixel's / beam's ray on the same BVH; optionally the 100-frame KITTI-360 replica.
 
     .venv/bin/python bench/synth.py [--full]
 """
@@ -43,10 +43,11 @@ def main() -> None:
     to_scene = np.eye(4)
     to_scene[:3, 3] = -scene.origin
     pose = to_scene @ writer.vehicle_pose(0) @ writer.rig.vehicle_from_pose @ writer.rig.pose_from_camera["image_02"]
-    table = writer.tables["image_02"]
+    view = writer.views["image_02"]
     rng = np.random.default_rng(0)
-    render_time = best_of(lambda: render(caster, pose, table.rays, table.valid, writer.world.sun_direction, rng))
-    directions = (table.rays[table.valid] @ pose[:3, :3].T.astype(np.float32))
+    render_time = best_of(lambda: render(caster, pose, view, writer.world.sun_direction, rng))
+    # Floor: every valid pixel's ray (the ego-body pixels included, which the renderer does not cast).
+    directions = np.concatenate([view.cast_rays, view.ego_rays]) @ pose[:3, :3].T.astype(np.float32)
     rays = np.concatenate([np.broadcast_to(pose[:3, 3].astype(np.float32), directions.shape), directions], 1)
     tensor = o3d.core.Tensor(np.ascontiguousarray(rays, dtype=np.float32))
     floor = best_of(lambda: caster._rc.cast_rays(tensor))

@@ -61,8 +61,9 @@ def _board_coordinates(rays, camera_from_board, square):
     return np.where((distance > 0)[..., None], coordinates, np.nan)
 
 
-def render_board(camera, camera_from_board, pattern, square, rng, table=None) -> BoardView:
-    """One anti-aliased view of the board; ``table`` is the camera's ray table (computed when omitted)."""
+def render_board(camera, camera_from_board, pattern, square, rng, table=None, noise_std=NOISE_STD) -> BoardView:
+    """One anti-aliased view of the board with sensor noise ``noise_std`` (grey levels); ``table`` is the camera's
+    ray table (computed when omitted)."""
     table = table or calibkit.ray_table(camera)
     rays = np.where(table.valid[..., None], table.rays, np.nan).astype(np.float64)
     coords = _board_coordinates(rays, camera_from_board, square)
@@ -84,7 +85,7 @@ def render_board(camera, camera_from_board, pattern, square, rng, table=None) ->
     value[rows, cols] = np.nanmean(np.where(np.isnan(sub_value), BACKGROUND, sub_value), axis=1)
     grey = np.where(np.isnan(value), BACKGROUND, value)
     grey = cv2.GaussianBlur(grey.astype(np.float32), (0, 0), BLUR_SIGMA)
-    grey += rng.normal(0, NOISE_STD, grey.shape).astype(np.float32)
+    grey += rng.normal(0, noise_std, grey.shape).astype(np.float32)
     grey = np.where(table.valid, grey, 0.0)
     image = np.clip(np.round(grey), 0, 255).astype(np.uint8)
 

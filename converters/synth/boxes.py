@@ -7,6 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from converters.synth.catalogue import KittiPart
 from converters.synth.geometry import wrap_angle
@@ -40,10 +41,13 @@ def points_in_boxes(points, centres, sizes, yaws) -> np.ndarray:
     """Number of ``points (N, 3)`` inside each box ``centres (B, 3)``, ``sizes (B, 3)``, ``yaws (B,)``."""
     points = np.asarray(points, dtype=np.float64)
     counts = np.zeros(len(centres), dtype=np.int64)
-    for i, (centre, size, yaw) in enumerate(zip(centres, sizes, yaws)):
-        radius = 0.5 * np.linalg.norm(size)
-        near = np.flatnonzero(np.abs(points - centre).max(1) <= radius)
-        if near.size == 0:
+    if len(centres) == 0 or len(points) == 0:
+        return counts
+    # Candidates: the points within each box's circumscribed sphere.
+    candidates = cKDTree(points).query_ball_point(np.asarray(centres, dtype=np.float64),
+                                                  0.5 * np.linalg.norm(sizes, axis=1))
+    for i, (centre, size, yaw, near) in enumerate(zip(centres, sizes, yaws, candidates)):
+        if not near:
             continue
         offset = points[near] - centre
         c, s = np.cos(yaw), np.sin(yaw)

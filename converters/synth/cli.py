@@ -1,4 +1,4 @@
-"""``convertkit synth kitti360|dur360bev|fisheye3dod OUT --frames N --seed S [--scale F]``."""
+"""``convertkit synth kitti360|dur360bev|fisheye3dod OUT --frames N --seed S [--scale F] [--motion-distortion]``."""
 from __future__ import annotations
 
 import importlib
@@ -24,6 +24,8 @@ def register(subparsers) -> None:
     parser.add_argument("--seed", type=int, required=True, help="random seed (same seed -> identical files)")
     parser.add_argument("--scale", type=float, default=1.0,
                         help="image size and LiDAR azimuth resolution factor (default 1 = native)")
+    parser.add_argument("--motion-distortion", action="store_true",
+                        help="kitti360 only: raw velodyne scans distorted by the ego motion during the sweep")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
 
@@ -35,7 +37,10 @@ def run(args) -> int:
         raise UserError(f"--scale: expected a factor in [0.05, 1], got {args.scale}")
     if args.seed < 0:
         raise UserError(f"--seed: expected a non-negative integer, got {args.seed}")
+    if args.motion_distortion and args.dataset != "kitti360":
+        raise UserError("--motion-distortion: only for kitti360")
+    options = {"motion_distortion": True} if args.motion_distortion else {}
     writer = importlib.import_module(WRITERS[args.dataset])
     with staging_folder(args.out) as root:
-        writer.write(root, args.frames, args.seed, args.scale, progress=not args.quiet)
+        writer.write(root, args.frames, args.seed, args.scale, progress=not args.quiet, **options)
     return 0

@@ -14,6 +14,7 @@ import numpy as np
 from tqdm import tqdm
 
 from converters.synth.boxes import points_in_boxes, transform_box
+from converters.synth.camera_view import camera_view
 from converters.synth.geometry import invert_pose, pose_matrix
 from converters.synth.kitti360 import timestamp_text
 from converters.synth.lidar import os1_128_pattern, os1_metadata, simulate_scan
@@ -70,10 +71,12 @@ class Dur360bevWriter:
         self.lens_size = int(round(640 * scale))
         self.lens = calibkit.OCam.equidistant(self.lens_size, self.lens_size, LENS_FOV_DEG)
         table = calibkit.ray_table(self.lens)
-        self.rays, self.valid = table.rays, within_field_of_view(table.rays, table.valid, LENS_FOV_DEG)
+        valid = within_field_of_view(table.rays, table.valid, LENS_FOV_DEG)
         self.vehicle_from_lidar = pose_matrix(np.eye(3), [LIDAR_X, 0.0, LIDAR_HEIGHT])
         self.lidar_from_lens = {name: pose_matrix(rotation, np.zeros(3))
                                 for name, rotation in LIDAR_FROM_LENS_ROTATION.items()}
+        self.views = {name: camera_view(table.rays, valid, self.vehicle_from_lidar @ lens)
+                      for name, lens in self.lidar_from_lens.items()}
 
     def lidar_pose(self, frame: int) -> np.ndarray:
         return self.world.ego_pose(float(self.world.times[frame])) @ self.vehicle_from_lidar
@@ -88,7 +91,7 @@ class Dur360bevWriter:
         for index, (name, side) in enumerate(LENS_SIDE.items()):
             rng = np.random.default_rng(np.random.SeedSequence([self.seed, frame, 10 + index]))
             pose = to_scene @ self.lidar_pose(frame) @ self.lidar_from_lens[name]
-            halves[side] = render(caster, pose, self.rays, self.valid, self.world.sun_direction, rng)
+            halves[side] = render(caster, pose, self.views[name], self.world.sun_direction, rng)
         return scan, halves
 
     def organised_cloud(self, scan, frame: int) -> np.ndarray:

@@ -17,6 +17,7 @@ from tqdm import tqdm
 
 from converters.fisheye3dod import carla_matrix
 from converters.synth.boxes import points_in_boxes, transform_box
+from converters.synth.camera_view import camera_view
 from converters.synth.geometry import invert_pose, pose_matrix
 from converters.synth.lidar import carla_lidar_pattern, simulate_scan
 from converters.synth.output import GROUND_TRUTH_NAME, rounded, write_bytes, write_json, write_png, write_text
@@ -84,11 +85,12 @@ class Fisheye3dodWriter:
         size = int(round(IMAGE_SIZE * scale))
         self.camera = calibkit.OCam.equidistant(size, size, LENS_FOV_DEG)
         table = calibkit.ray_table(self.camera)
-        self.rays, self.valid = table.rays, within_field_of_view(table.rays, table.valid, LENS_FOV_DEG)
+        valid = within_field_of_view(table.rays, table.valid, LENS_FOV_DEG)
         self.pattern = carla_lidar_pattern(scale)
         self.vehicle_from_lidar = mount_pose(LIDAR_MOUNT)
         self.vehicle_from_camera = {name: mount_pose(m) @ invert_pose(CAMERA_FROM_SENSOR)
                                     for name, m in CAMERA_MOUNTS.items()}
+        self.views = {name: camera_view(table.rays, valid, pose) for name, pose in self.vehicle_from_camera.items()}
 
     def frame_id(self, frame: int) -> str:
         return f"{self.first_frame + KEY_FRAME_STEP * frame:08d}"
@@ -106,7 +108,7 @@ class Fisheye3dodWriter:
         images = {}
         for index, (name, camera_pose) in enumerate(self.vehicle_from_camera.items()):
             rng = np.random.default_rng(np.random.SeedSequence([self.seed, frame, 41 + index]))
-            images[name] = render(caster, vehicle @ camera_pose, self.rays, self.valid, self.world.sun_direction, rng)
+            images[name] = render(caster, vehicle @ camera_pose, self.views[name], self.world.sun_direction, rng)
         return scan, images
 
     def labels(self, frame: int, points: np.ndarray):

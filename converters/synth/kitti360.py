@@ -18,14 +18,18 @@ from calibkit.rig import kitti360_calibration_dir
 from tqdm import tqdm
 
 from converters.synth.boxes import part_box, points_in_boxes, transform_box
+from converters.synth.camera_view import camera_view
 from converters.synth.catalogue import KITTI360_LABEL_IDS
-from converters.synth.geometry import invert_pose, pose_matrix
+from converters.synth.geometry import invert_pose, pose_matrix, transform_points
+from converters.synth.kitti360_semantics import WindowAccumulator, static_labels
 from converters.synth.kitti360_xml import XmlBox, format_bboxes
 from converters.synth.lidar import hdl64e_pattern, simulate_scan
+from converters.synth.materials import BASE_COLOURS
 from converters.synth.output import GROUND_TRUTH_NAME, rounded, write_bytes, write_json, write_png, write_text
 from converters.synth.raycast import Caster
 from converters.synth.render import render
 from converters.synth.scene import EGO, build_scene
+from converters.synth.sick import SCANS_PER_FRAME, sick_scan
 from converters.synth.world import World, generate_world
 
 SEQUENCE = "2013_05_28_drive_0000_sync"
@@ -114,13 +118,21 @@ def kitti_label_text(label: str) -> str:
 class Kitti360Writer:
     """Simulates and writes one KITTI-360 sequence."""
 
-    def __init__(self, seed: int, n_frames: int, scale: float = 1.0):
+    def __init__(self, seed: int, n_frames: int, scale: float = 1.0, motion_distortion: bool = False):
+        """``motion_distortion``: the velodyne moves with the ego during its sweep (raw KITTI-360 scans are not
+        ego-motion compensated, spec section 2.11); default: a compensated snapshot at the frame time."""
         self.seed, self.n_frames, self.scale = seed, n_frames, scale
+        self.motion_distortion = motion_distortion
         self.world: World = generate_world(seed, n_frames, FRAME_INTERVAL)
         self.rig = load_rig(scale)
         self.offset = world_offset(seed)
         self.pattern = hdl64e_pattern(scale)
-        self.tables = {name: calibkit.ray_table(camera) for name, camera in self.rig.cameras.items()}
+        self.velo_from_sick = read_transforms(kitti360_calibration_dir() / "calib_sick_to_velo.txt")[""]
+        self.views = {}
+        for name, camera in self.rig.cameras.items():
+            table = calibkit.ray_table(camera)
+            vehicle_from_camera = self.rig.vehicle_from_pose @ self.rig.pose_from_camera[name]
+            self.views[name] = camera_view(table.rays, table.valid, vehicle_from_camera)
 
     # --- poses --------------------------------------------------------------------------------------------
     def vehicle_pose(self, frame: int) -> np.ndarray:
@@ -136,23 +148,41 @@ class Kitti360Writer:
     def velodyne_pose_local(self, frame: int) -> np.ndarray:
         return self.vehicle_pose(frame) @ self.rig.vehicle_from_pose @ self.rig.pose_from_velo
 
+    def sweep_poses_local(self, frame: int) -> np.ndarray:
+        """T_local<-velo ``(C, 4, 4)`` at each column's firing time (the sweep starts at the frame time), or the
+        frame's pose for every column without motion distortion."""
+        if not self.motion_distortion:
+            return np.broadcast_to(self.velodyne_pose_local(frame), (self.pattern.columns, 4, 4))
+        sweep = float(self.world.times[frame]) + np.arange(self.pattern.columns) * \
+            self.pattern.scan_period / self.pattern.columns
+        return self.world.ego_pose(sweep) @ self.rig.vehicle_from_pose @ self.rig.pose_from_velo
+
+    def sick_pose_local(self, time: float) -> np.ndarray:
+        """T_local<-sick at ``time`` (seconds of the world clock)."""
+        velodyne = self.world.ego_pose(time) @ self.rig.vehicle_from_pose @ self.rig.pose_from_velo
+        return velodyne @ self.velo_from_sick
+
     # --- simulation ---------------------------------------------------------------------------------------
     def simulate(self, frame: int):
-        """Scan (N x 4 float32 in the velodyne frame), fisheye renderings and the scene origin of ``frame``."""
+        """Scan (N x 4 float32 in the velodyne frame), fisheye renderings, the organised scan, its kept returns and
+        the ``SCANS_PER_FRAME`` SICK scans ((N, 2) float32) that start during ``frame``."""
         scene = build_scene(self.world, frame)
         caster = Caster(scene)
         to_scene = pose_matrix(np.eye(3), -scene.origin)
         rng = np.random.default_rng(np.random.SeedSequence([self.seed, frame, 64]))
-        scan = simulate_scan(caster, to_scene @ self.velodyne_pose_local(frame), self.pattern, rng)
+        scan = simulate_scan(caster, to_scene @ self.sweep_poses_local(frame), self.pattern, rng)
         keep = scan.valid & (scan.owner != EGO)   # the roof-mounted HDL-64E does not see the car body
         cloud = np.concatenate([scan.points[keep], scan.reflectivity[keep][:, None]], 1).astype(np.float32)
         renderings = {}
         for index, name in enumerate(FISHEYES):
             pose = to_scene @ self.vehicle_pose(frame) @ self.rig.vehicle_from_pose @ self.rig.pose_from_camera[name]
-            table = self.tables[name]
             rng = np.random.default_rng(np.random.SeedSequence([self.seed, frame, 2 + index]))
-            renderings[name] = render(caster, pose, table.rays, table.valid, self.world.sun_direction, rng)
-        return cloud, renderings, scan, keep
+            renderings[name] = render(caster, pose, self.views[name], self.world.sun_direction, rng)
+        rng = np.random.default_rng(np.random.SeedSequence([self.seed, frame, 90]))
+        t = float(self.world.times[frame])
+        sick = [sick_scan(caster, to_scene @ self.sick_pose_local(t + k * FRAME_INTERVAL / SCANS_PER_FRAME), rng)
+                for k in range(SCANS_PER_FRAME)]
+        return cloud, renderings, scan, keep, sick
 
     def frame_boxes(self, frame: int):
         """KITTI-360 boxes (world frame) of actors within the annotation range: list of dicts."""
@@ -188,9 +218,14 @@ class Kitti360Writer:
         rect00 = np.eye(4)
         rect00[:3, :3] = _perspective_matrix("R_rect_00", 3, 3)
         pose_lines, cam0_lines = [], []
+        sick_dir = root / "data_3d_raw" / SEQUENCE / "sick_points"
+        semantics_dir = root / "data_3d_semantics" / "train" / SEQUENCE / "static"
+        window_cloud = WindowAccumulator()
         for frame in tqdm(range(n), desc="kitti360", unit="frame", disable=not progress):
-            cloud, renderings, scan, keep = self.simulate(frame)
+            cloud, renderings, scan, keep, sick = self.simulate(frame)
             write_bytes(velo_dir / "data" / f"{frame:010d}.bin", cloud.tobytes())
+            for k, points in enumerate(sick):
+                write_bytes(sick_dir / "data" / f"{frame * SCANS_PER_FRAME + k:010d}.bin", points.tobytes())
             for name, rendering in renderings.items():
                 write_png(root / "data_2d_raw" / SEQUENCE / name / "data_rgb" / f"{frame:010d}.png", rendering.image)
             pose = self.imu_pose_world(frame)
@@ -223,12 +258,26 @@ class Kitti360Writer:
                     "yaw_world": round(box["yaw"], 6), "velocity_world": rounded(box["velocity"]),
                     "center_velodyne": rounded(centre_v), "yaw_velodyne": round(yaw_v, 6),
                     "num_lidar_pts": int(count)})
+            semantic, instance, static = static_labels(
+                self.world, scan.owner[keep], scan.material[keep],
+                lambda actor: instance_ids.get((actor.index, 0), 0))
+            column = np.nonzero(keep)[1][static]       # each return in the sensor frame of its firing time
+            world_points = transform_points(self.sweep_poses_local(frame)[column], scan.points[keep][static])
+            window_cloud.add(world_points, self.offset, BASE_COLOURS[scan.material[keep][static]], semantic[static],
+                             instance[static])
+            window = frame_window[frame]
+            if frame == window[1]:
+                window_cloud.write(semantics_dir / f"{window[0]:010d}_{window[1]:010d}.ply")
             ground_truth_frames.append({"frame": frame, "timestamp_ns": stamps["velodyne_points"][frame],
                                         "pose_world_from_imu": rounded(pose, 9), "boxes": gt_boxes})
         write_text(seq_poses / "poses.txt", "\n".join(pose_lines) + "\n")
         write_text(seq_poses / "cam0_to_world.txt", "\n".join(cam0_lines) + "\n")
         self._write_oxts(seq_poses / "oxts", stamps["oxts"])
         write_text(velo_dir / "timestamps.txt", "".join(timestamp_text(s) + "\n" for s in stamps["velodyne_points"]))
+        sick_step = int(FRAME_INTERVAL * 1e9) // SCANS_PER_FRAME
+        write_text(sick_dir / "timestamps.txt", "".join(timestamp_text(s + k * sick_step) + "\n"
+                                                        for s in stamps["velodyne_points"]
+                                                        for k in range(SCANS_PER_FRAME)))
         for name in FISHEYES:
             write_text(root / "data_2d_raw" / SEQUENCE / name / "timestamps.txt",
                        "".join(timestamp_text(s) + "\n" for s in stamps[name]))
@@ -334,6 +383,7 @@ OXTS_FIELDS = (
 OXTS_DATAFORMAT = "".join(f"{name}: {text}\n" for name, text in OXTS_FIELDS)
 
 
-def write(root: Path, n_frames: int, seed: int, scale: float = 1.0, progress: bool = True) -> None:
+def write(root: Path, n_frames: int, seed: int, scale: float = 1.0, progress: bool = True,
+          motion_distortion: bool = False) -> None:
     """Write a KITTI-360 replica of ``n_frames`` frames into the (staging) folder ``root``."""
-    Kitti360Writer(seed, n_frames, scale).write(root, progress)
+    Kitti360Writer(seed, n_frames, scale, motion_distortion).write(root, progress)

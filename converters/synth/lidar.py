@@ -1,7 +1,7 @@
 """Spinning-LiDAR simulation by ray casting: scan patterns, range noise, dropouts and intensity.
 
-Sensor frame: x forward, y left, z up.  A scan is a snapshot of the world at the frame time (no motion
-distortion).  Column c of a pattern fires at encoder azimuth ``pi - 2 pi c / C`` (starting behind the sensor and
+Sensor frame: x forward, y left, z up.  A scan sees the world as it is at the frame time; the sensor either stays
+at one pose (a motion-compensated snapshot) or moves during the sweep (per-column poses: ego-motion distortion).  Column c of a pattern fires at encoder azimuth ``pi - 2 pi c / C`` (starting behind the sensor and
 turning clockwise seen from above, as Velodyne and Ouster sensors spin); beam b adds its own azimuth offset.
 """
 from __future__ import annotations
@@ -13,7 +13,7 @@ import numpy as np
 
 from converters.synth.geometry import rotate_vectors, transform_points
 from converters.synth.raycast import Caster
-from converters.synth.textures import surface_appearance
+from converters.synth.textures import lidar_response
 
 
 @dataclass(frozen=True)
@@ -120,6 +120,7 @@ class Scan:
     incidence_cos: np.ndarray   # (B, C)
     valid: np.ndarray           # (B, C) bool
     owner: np.ndarray           # (B, C) int32 triangle owner (actor index, or negative), -3 where invalid
+    material: np.ndarray        # (B, C) int16 material index of the surface hit (meaningful where valid)
     true_points: np.ndarray     # (B, C, 3) noise-free hit points (sensor frame)
     time: np.ndarray            # (C,) seconds after the start of the sweep
 
@@ -129,17 +130,20 @@ NO_RETURN = -3
 
 def simulate_scan(caster: Caster, pose_scene_sensor: np.ndarray, pattern: ScanPattern,
                   rng: np.random.Generator) -> Scan:
-    """Cast the pattern from ``pose_scene_sensor`` (4x4, sensor -> scene frame) and apply noise and dropouts."""
+    """Cast the pattern from ``pose_scene_sensor`` (4x4, sensor -> scene frame; or ``(C, 4, 4)``, the sensor pose
+    at each column's firing time: a rolling scan whose points stay in the sensor frame of their own firing time,
+    i.e. with ego-motion distortion) and apply noise and dropouts."""
     origins_s, directions_s = pattern.beam_geometry()
     shape = directions_s.shape[:2]
-    origins = transform_points(pose_scene_sensor, origins_s.reshape(-1, 3))
-    directions = rotate_vectors(pose_scene_sensor, directions_s.reshape(-1, 3))
+    poses = np.broadcast_to(np.asarray(pose_scene_sensor, np.float64), (pattern.columns, 4, 4))[None]
+    origins = transform_points(poses, origins_s).reshape(-1, 3)
+    directions = rotate_vectors(poses, directions_s).reshape(-1, 3)
     hits = caster.cast(origins, directions)
     scene = caster.scene
     tri = np.maximum(hits.triangle, 0)
     material = scene.material[tri]
-    _, reflectivity, dropout = surface_appearance(material, scene.colour[tri],
-                                                  lambda rows: caster.interpolate_uv(hits, rows), hits.normal[:, 2])
+    reflectivity, dropout = lidar_response(material, hits.hit, lambda rows: caster.interpolate_uv(hits, rows),
+                                           hits.normal[:, 2])
     cos_incidence = np.abs(np.sum(hits.normal * directions, -1))
     hit_distance = np.where(hits.hit, hits.distance, 0.0)
     distance = hit_distance + pattern.beam_origin_offset
@@ -157,4 +161,5 @@ def simulate_scan(caster: Caster, pose_scene_sensor: np.ndarray, pattern: ScanPa
     return Scan(points=along.reshape(*shape, 3), range=np.where(valid, noisy, 0.0).reshape(shape),
                 reflectivity=np.where(valid, intensity, 0.0).reshape(shape),
                 incidence_cos=cos_incidence.reshape(shape), valid=valid.reshape(shape), owner=owner.reshape(shape),
+                material=material.reshape(shape),
                 true_points=true.reshape(*shape, 3), time=time)

@@ -1,4 +1,4 @@
-"""Camera images by ray casting the per-pixel rays of a calibkit ray table.
+"""Camera images by ray casting the per-pixel rays of a calibkit ray table (split by ``camera_view``).
 
 Shading: Lambertian sun + sky ambient light on the procedural surface colours, emissive lights, a sky gradient
 for rays that hit nothing, distance haze, sensor noise; linear RGB is encoded to sRGB 8-bit.  The instance mask
@@ -9,11 +9,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
+from converters.synth.camera_view import CameraView
 from converters.synth.materials import EMISSIVE
 from converters.synth.raycast import Caster
-from converters.synth.textures import surface_appearance
+from converters.synth.scene import EGO
+from converters.synth.textures import OVERRIDE_COLOUR, surface_texture
 
 SKY = -3
 OUTSIDE = -4
@@ -31,7 +34,10 @@ def _srgb_lut():
     return (encoded * 255).astype(np.float32)
 
 
-_SRGB = _srgb_lut()
+_SRGB_ROUNDING = _srgb_lut() + np.float32(0.5)      # + 0.5: truncation to uint8 rounds
+# Sky term of the colour-table code: [clear, clear * sqrt(up), 1] @ basis (the last row rounds the code).
+_SKY_BASIS = np.stack([_SKY_HORIZON * (_LUT_SIZE - 1), (_SKY_ZENITH - _SKY_HORIZON) * (_LUT_SIZE - 1),
+                       np.full(3, 0.5, np.float32)])
 
 
 @dataclass(frozen=True)
@@ -41,12 +47,6 @@ class Rendering:
     depth: np.ndarray      # (h, w) float32 distance along the ray (inf: sky/outside)
 
 
-def srgb_encode(linear):
-    """Linear RGB in [0, 1] ``(...)`` -> sRGB on the 0..255 scale (float32, via a 4096-entry table)."""
-    index = (np.clip(linear, 0.0, 1.0) * (_LUT_SIZE - 1) + 0.5).astype(np.int32)
-    return _SRGB[index]
-
-
 def within_field_of_view(rays: np.ndarray, valid: np.ndarray, fov_deg: float) -> np.ndarray:
     """``valid (h, w)`` restricted to rays ``(h, w, 3)`` at most ``fov_deg / 2`` off the optical axis (the lens'
     image circle; pixels outside it stay black)."""
@@ -54,33 +54,62 @@ def within_field_of_view(rays: np.ndarray, valid: np.ndarray, fov_deg: float) ->
         return valid & (rays[..., 2] >= np.cos(np.radians(fov_deg / 2)))
 
 
-def render(caster: Caster, pose_scene_camera: np.ndarray, rays: np.ndarray, valid: np.ndarray,
-           sun_direction: np.ndarray, rng: np.random.Generator) -> Rendering:
-    """Render rays ``(h, w, 3)`` (camera frame, OpenCV axes) with ``valid (h, w)`` from ``pose_scene_camera``."""
-    height, width = valid.shape
-    index = np.flatnonzero(valid.reshape(-1))
+def _encode_with_noise(code, rng):
+    """Colour-table codes ``(n, 3)`` (linear RGB * (LUT size - 1) + 0.5, any range) -> noisy 8-bit sRGB."""
+    np.clip(code, 0.5, _LUT_SIZE - 0.5, out=code)
+    value = np.take(_SRGB_ROUNDING, code.astype(np.int32))
+    # OpenCV's Gaussian generator (4x numpy's speed), seeded from ``rng``: its state is per thread.
+    cv2.setRNGSeed(int(rng.integers(2 ** 31)))
+    value += cv2.randn(np.empty_like(value), 0.0, NOISE_STD)
+    np.clip(value, 0, 255, out=value)
+    return value.astype(np.uint8)
+
+
+def _scatter_rows(target, rows, values):
+    """``target[rows] = values`` for uint8 RGB rows ``(n, 3)``, moved as 3-byte records (several times faster)."""
+    target.view("V3").reshape(-1)[rows] = np.ascontiguousarray(values).view("V3").reshape(-1)
+
+
+def render(caster: Caster, pose_scene_camera: np.ndarray, view: CameraView, sun_direction: np.ndarray,
+           rng: np.random.Generator) -> Rendering:
+    """Render the pixels of ``view`` (camera frame, OpenCV axes) from ``pose_scene_camera``."""
     rotation = pose_scene_camera[:3, :3].astype(np.float32)
-    directions = rays.reshape(-1, 3)[index] @ rotation.T
-    hits = caster.cast(pose_scene_camera[:3, 3], directions)
+    sun = np.asarray(sun_direction, np.float32)
+    hits, directions = caster.cast_from(pose_scene_camera, view.cast_rays)
     scene = caster.scene
+    hit = hits.hit
     tri = np.maximum(hits.triangle, 0)
     material = scene.material[tri]
-    colour, _, _ = surface_appearance(material, scene.colour[tri], lambda rows: caster.interpolate_uv(hits, rows),
-                                      hits.normal[:, 2])
-    normal = hits.normal
-    diffuse = np.maximum(normal @ np.asarray(sun_direction, np.float32), 0)
-    emissive = EMISSIVE[material]
-    light = (1 - emissive) * (AMBIENT * (0.75 + 0.25 * normal[:, 2]) + 0.75 * diffuse) + emissive
-    haze = np.exp(hits.distance * np.float32(-1.0 / HAZE_DISTANCE))          # 0 where nothing was hit
-    sky = _SKY_HORIZON + (_SKY_ZENITH - _SKY_HORIZON) * np.sqrt(np.clip(directions[:, 2:3], 0.0, 1.0))
-    pixel = colour * (light * haze)[:, None] + sky * (1 - haze)[:, None]
+    texture = surface_texture(material, hit, lambda rows: caster.interpolate_uv(hits, rows), hits.normal[:, 2])
+    # Ego-body pixels: hits fixed in the camera frame, lit in the scene frame.
+    ego_normal_z = view.ego_normal @ rotation[2]
+    ego_sun = view.ego_normal @ (rotation.T @ sun)
+    # Per pixel (cast pixels, then ego pixels): palette row, shading factor, haze and sky direction.
+    palette = np.concatenate([scene.colour, OVERRIDE_COLOUR, view.ego_colour])
+    overridden = len(scene.colour) - 1 + texture.override.astype(np.int32)
+    row = np.concatenate([np.where(texture.override > 0, overridden, tri),
+                          len(scene.colour) + len(OVERRIDE_COLOUR) + np.arange(len(view.ego_pixels))])
+    normal_z = np.concatenate([hits.normal[:, 2], ego_normal_z])
+    diffuse = np.maximum(np.concatenate([hits.normal @ sun, ego_sun]), 0)
+    emissive = EMISSIVE[np.concatenate([material, view.ego_material])]
+    distance = np.concatenate([hits.distance, view.ego_distance])
+    up = np.concatenate([directions[:, 2], view.ego_rays @ rotation[2]])
+    light = (1 - emissive) * (AMBIENT * (0.75 + 0.25 * normal_z) + 0.75 * diffuse) + emissive
+    haze = np.exp(distance * np.float32(-1.0 / HAZE_DISTANCE))          # 0 where nothing was hit
+    light *= haze * np.float32(_LUT_SIZE - 1)
+    light[: len(tri)] *= texture.shade
+    clear = 1 - haze
+    sky_weights = np.stack([clear, clear * np.sqrt(np.clip(up, 0.0, 1.0)), np.ones_like(clear)], 1)
+    code = np.take(palette, row, axis=0)
+    code *= light[:, None]
+    code += cv2.transform(sky_weights.reshape(-1, 1, 3), _SKY_BASIS.T.copy()).reshape(-1, 3)
 
-    value = srgb_encode(pixel)
-    value += rng.standard_normal(value.shape, dtype=np.float32) * np.float32(NOISE_STD)
+    height, width = view.shape
+    pixels = view.pixels
     image = np.zeros((height * width, 3), np.uint8)
-    image[index] = np.clip(value + 0.5, 0, 255).astype(np.uint8)
+    _scatter_rows(image, pixels, _encode_with_noise(code, rng))
     instance = np.full(height * width, OUTSIDE, np.int32)
-    instance[index] = np.where(hits.hit, scene.owner[tri], SKY)
+    instance[pixels] = np.concatenate([np.where(hit, scene.owner[tri], SKY), np.full(len(view.ego_pixels), EGO)])
     depth = np.full(height * width, np.inf, np.float32)
-    depth[index] = hits.distance
+    depth[pixels] = distance
     return Rendering(image.reshape(height, width, 3), instance.reshape(height, width), depth.reshape(height, width))

@@ -105,6 +105,15 @@ def static_scenery(world: World):
     return scenery
 
 
+def _actor_mesh(world: World, actor):
+    """The actor's triangle soup in its own box frame (centre at the origin, heading +x), cached on the world."""
+    key = ("actor", actor.index)
+    if key not in world._cache:
+        world._cache[key] = placed_template(actor.kind.template, actor.size, np.zeros(3), 0.0, actor.colour,
+                                            actor.index)
+    return world._cache[key]
+
+
 def _ground(origin):
     half = GROUND_HALF_SIZE
     corners = np.array([[-half, -half], [half, -half], [half, half], [-half, half]]) + origin[:2]
@@ -126,14 +135,25 @@ def build_scene(world: World, frame: int, include_ego_body: bool = True, radius:
     centres, yaws, _ = world.actor_states(t)
     for actor, centre, yaw in zip(world.actors, centres, yaws):
         if np.linalg.norm(centre[:2] - origin[:2]) < radius:
-            parts.append(placed_template(actor.kind.template, actor.size, centre, yaw, actor.colour, actor.index))
+            local = _actor_mesh(world, actor)
+            parts.append(dict(local, vertices=local["vertices"] @ rotation_z(yaw).T + centre))
     if include_ego_body:
-        length, width, height = EGO_SIZE
-        centre_vehicle = np.array([length / 2 - EGO_REAR_OVERHANG, 0.0, height / 2])
-        centre = ego[:3, :3] @ centre_vehicle + origin
-        yaw = float(np.arctan2(ego[1, 0], ego[0, 0]))
-        parts.append(placed_template("ego", EGO_SIZE, centre, yaw, (0.75, 0.75, 0.77), EGO))
-    soup = _concat(parts)
+        parts.append(ego_body(ego))
+    return scene_mesh(_concat(parts), origin)
+
+
+def ego_body(pose_vehicle):
+    """Triangle soup of the ego body placed with the (z-up) vehicle pose ``pose_vehicle (4, 4)``."""
+    length, width, height = EGO_SIZE
+    centre_vehicle = np.array([length / 2 - EGO_REAR_OVERHANG, 0.0, height / 2])
+    centre = pose_vehicle[:3, :3] @ centre_vehicle + pose_vehicle[:3, 3]
+    yaw = float(np.arctan2(pose_vehicle[1, 0], pose_vehicle[0, 0]))
+    return placed_template("ego", EGO_SIZE, centre, yaw, (0.75, 0.75, 0.77), EGO)
+
+
+def scene_mesh(soup, origin) -> SceneMesh:
+    """SceneMesh of a triangle soup, coordinates relative to ``origin (3,)``."""
+    origin = np.asarray(origin, dtype=np.float64)
     return SceneMesh(vertices=(soup["vertices"] - origin).astype(np.float32), material=soup["material"],
                      colour=soup["colour"].astype(np.float32), owner=soup["owner"], uv=soup["uv"].astype(np.float32),
                      origin=origin)

@@ -1,9 +1,12 @@
 """Procedural surface appearance anchored to surface coordinates (so it moves with the surface between frames).
 
-``surface_appearance`` returns per hit the linear RGB colour, the LiDAR reflectivity and the dropout probability
-after the texture (lane markings, paving joints, facade windows, grass patches) is applied.
+``surface_texture`` returns per hit the texture (lane markings, paving joints, facade windows, grass patches) as
+factors on the material's colour and LiDAR reflectivity plus the surfaces (paint, window glass) that replace the
+material; ``lidar_response`` applies it to the reflectivity and dropout probability.
 """
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -33,15 +36,16 @@ def _noise_tile(size=512, seed=20240601):
 
 NOISE_TILE = _noise_tile()
 NOISE_TEXEL = 0.08           # metres per tile texel at scale 1
+_NOISE_FLAT = NOISE_TILE.reshape(-1)
 
 
 def value_noise(x, y, scale=1.0):
     """Smooth noise in [0, 1) at surface coordinates ``x, y (...)`` (metres); ``scale`` stretches the pattern."""
-    size = NOISE_TILE.shape[0]
-    step = NOISE_TEXEL * scale
-    col = (np.asarray(x) / step).astype(np.int64) % size
-    row = (np.asarray(y) / step).astype(np.int64) % size
-    return NOISE_TILE[row, col]
+    size = NOISE_TILE.shape[0]                   # a power of two: "& (size - 1)" is the periodic wrap
+    step = np.float32(1.0 / (NOISE_TEXEL * scale))
+    col = (np.asarray(x) * step).astype(np.int64) & (size - 1)
+    row = (np.asarray(y) * step).astype(np.int64) & (size - 1)
+    return np.take(_NOISE_FLAT, row * size + col)
 
 
 def _road_paint(s, lateral):
@@ -60,51 +64,62 @@ def facade_windows(u, v):
 
 TEXTURED = np.zeros(len(MATERIALS), bool)
 TEXTURED[[MATERIAL_INDEX[name] for name in ("road", "terrain", "sidewalk", "facade")]] = True
+PAINT, GLASS = 1, 2          # Texture.override codes (0: none)
+OVERRIDE_COLOUR = np.array([_PAINT_COLOUR, _GLASS.colour], np.float32)          # rows for PAINT, GLASS
+_OVERRIDE_REFLECTIVITY = np.array([0.0, _PAINT_REFLECTIVITY, _GLASS.reflectivity], np.float32)
 
 
-def surface_appearance(material, base_colour, uv_at, normal_z):
-    """Colour ``(N, 3)``, reflectivity ``(N,)``, dropout ``(N,)`` for hits with ``material (N,)``, triangle
-    colour ``base_colour (N, 3)`` and normal z ``(N,)``; ``uv_at(rows)`` returns the texture coordinates
-    ``(n, 2)`` of the given hit rows (only textured materials are asked for)."""
-    colour = base_colour.astype(np.float32, copy=True)
-    reflectivity = REFLECTIVITY[material]
-    dropout = DROPOUT[material]
-    rows = np.flatnonzero(TEXTURED[material])
+@dataclass(frozen=True)
+class Texture:
+    """Per hit: ``shade (N,)`` factor on the base colour (1 where overridden), ``reflectance (N,)`` factor on the
+    LiDAR reflectivity and ``override (N,)`` int8 code of a surface that replaces the material (``PAINT``: colour
+    and reflectivity, ``GLASS``: colour, reflectivity and dropout; 0: none)."""
+
+    shade: np.ndarray
+    reflectance: np.ndarray
+    override: np.ndarray
+
+
+def surface_texture(material, hit, uv_at, normal_z) -> Texture:
+    """Texture of hits with ``material (N,)``, ``hit (N,)`` and normal z ``(N,)``; ``uv_at(rows)`` returns the
+    texture coordinates ``(n, 2)`` of the given hit rows (only textured materials that were hit are asked for)."""
+    count = len(material)
+    shade = np.ones(count, np.float32)
+    reflectance = np.ones(count, np.float32)
+    override = np.zeros(count, np.int8)
+    rows = np.flatnonzero(TEXTURED[material] & hit)
     if rows.size == 0:
-        return colour, reflectivity, dropout
-    uv = uv_at(rows)
-    u, v = uv[:, 0], uv[:, 1]
+        return Texture(shade, reflectance, override)
     sub_material = material[rows]
-    sub_colour = colour[rows]
-    sub_reflectivity = reflectivity[rows]
-    sub_dropout = dropout[rows]
-
-    road = sub_material == MATERIAL_INDEX["road"]
-    if road.any():
-        grain = 0.8 + 0.4 * value_noise(u[road], v[road], 1.0)
-        paint = _road_paint(u[road], v[road])
-        idx = np.flatnonzero(road)
-        sub_colour[idx] *= grain[:, None]
-        sub_colour[idx[paint]] = _PAINT_COLOUR
-        sub_reflectivity[idx[paint]] = _PAINT_REFLECTIVITY
-
-    for name, scale, depth in (("terrain", 2.0, 0.6), ("sidewalk", 0.5, 0.2)):
-        mask = sub_material == MATERIAL_INDEX[name]
-        if mask.any():
-            shade = 1 - depth / 2 + depth * value_noise(u[mask], v[mask], scale)
+    for name in ("road", "terrain", "sidewalk", "facade"):
+        group = rows[sub_material == MATERIAL_INDEX[name]]
+        if group.size == 0:
+            continue
+        if name == "facade":
+            group = group[np.abs(normal_z[group]) < 0.5]
+        uv = uv_at(group)
+        u, v = uv[:, 0], uv[:, 1]
+        if name == "road":
+            paint = _road_paint(u, v)
+            shade[group] = np.where(paint, np.float32(1.0), 0.8 + 0.4 * value_noise(u, v, 1.0))
+            override[group[paint]] = PAINT
+        elif name == "facade":
+            override[group[facade_windows(u, v)]] = GLASS
+        else:
+            scale, depth = (2.0, 0.6) if name == "terrain" else (0.5, 0.2)
+            value = (1 - depth / 2) + depth * value_noise(u, v, scale)
             if name == "sidewalk":
-                joints = (np.mod(u[mask], 0.6) < 0.03) | (np.mod(v[mask], 0.6) < 0.03)
-                shade = np.where(joints, np.float32(0.7) * shade, shade)
-            sub_colour[mask] *= shade[:, None]
-            sub_reflectivity[mask] *= shade
+                joints = (np.mod(u, 0.6) < 0.03) | (np.mod(v, 0.6) < 0.03)
+                value[joints] *= np.float32(0.7)
+            shade[group] = value
+            reflectance[group] = value
+    return Texture(shade, reflectance, override)
 
-    facade = (sub_material == MATERIAL_INDEX["facade"]) & (np.abs(normal_z[rows]) < 0.5)
-    if facade.any():
-        idx = np.flatnonzero(facade)[facade_windows(u[facade], v[facade])]
-        sub_colour[idx] = _GLASS.colour
-        sub_reflectivity[idx] = _GLASS.reflectivity
-        sub_dropout[idx] = _GLASS.dropout
-    colour[rows] = sub_colour
-    reflectivity[rows] = sub_reflectivity
-    dropout[rows] = sub_dropout
-    return colour, reflectivity, dropout
+
+def lidar_response(material, hit, uv_at, normal_z):
+    """LiDAR reflectivity ``(N,)`` and dropout probability ``(N,)`` of textured hits (see ``surface_texture``)."""
+    texture = surface_texture(material, hit, uv_at, normal_z)
+    reflectivity = np.where(texture.override > 0, _OVERRIDE_REFLECTIVITY[texture.override],
+                            REFLECTIVITY[material] * texture.reflectance)
+    dropout = np.where(texture.override == GLASS, np.float32(_GLASS.dropout), DROPOUT[material])
+    return reflectivity, dropout

@@ -6,6 +6,7 @@ import json
 import calibkit
 import cv2
 import numpy as np
+import pytest
 
 from converters.synth.board import random_board_pose, render_board, write_board_set
 
@@ -27,6 +28,44 @@ def test_rendered_corners_coincide_with_projected_ground_truth():
     # The rendering is unbiased to < 0.05 px; single corners scatter by the image noise (sigma 1.5 grey levels).
     assert np.all(np.abs(np.median(errors, axis=0)) < 0.05)
     assert np.median(np.linalg.norm(errors, axis=1)) < 0.1
+
+
+def _corner_spacing(corners, pattern):
+    """Per inner corner ``(rows * cols,)``: pixel distance to its nearest visible grid neighbour (inf: none)."""
+    cols, rows = pattern
+    grid = corners.reshape(rows, cols, 2)
+    spacing = np.full((rows, cols), np.inf)
+    for axis in (0, 1):
+        step = np.nan_to_num(np.linalg.norm(np.diff(grid, axis=axis), axis=-1), nan=np.inf)
+        before, after = [(0, 0), (0, 0)], [(0, 0), (0, 0)]
+        before[axis], after[axis] = (1, 0), (0, 1)
+        spacing = np.fmin(spacing, np.fmin(np.pad(step, before, constant_values=np.inf),
+                                           np.pad(step, after, constant_values=np.inf)))
+    return spacing.reshape(-1)
+
+
+@pytest.mark.parametrize("camera, min_spacing", [
+    (calibkit.Pinhole(fx=400, fy=400, cx=319.5, cy=239.5, width=640, height=480), 24.0),
+    (calibkit.OCam.equidistant(800, 800, 200.0), 14.0),
+])
+def test_noise_free_corners_are_unbiased_to_a_hundredth_of_a_pixel(camera, min_spacing):
+    """Pixel centres at integer coordinates: a half-pixel convention error would show as a 0.5 px bias."""
+    table = calibkit.ray_table(camera)
+    rng = np.random.default_rng(2)
+    errors = []
+    for _ in range(4):
+        view = render_board(camera, random_board_pose(camera, table, (7, 5), 0.04, rng), (7, 5), 0.04, rng, table,
+                            noise_std=0.0)
+        keep = view.visible & (_corner_spacing(view.corners, (7, 5)) >= min_spacing)  # one corner per window
+        truth = view.corners[keep].astype(np.float32)
+        start = truth + rng.uniform(-0.6, 0.6, truth.shape).astype(np.float32)
+        refined = cv2.cornerSubPix(view.image, start.reshape(-1, 1, 2), (5, 5), (-1, -1),
+                                   (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-5))
+        errors += list(refined.reshape(-1, 2) - truth)
+    errors = np.array(errors).reshape(-1, 2)
+    assert len(errors) >= 40
+    assert np.all(np.abs(errors.mean(axis=0)) < 0.01)
+    assert np.median(np.linalg.norm(errors, axis=1)) < 0.05
 
 
 def test_board_set_files(tmp_path):

@@ -18,6 +18,7 @@ def _exit_code(argv):
     (["synth", "kitti360", "{out}", "--frames", "1", "--seed", "1", "--scale", "3"], "--scale"),
     (["synth", "nuscenes", "{out}", "--frames", "1", "--seed", "1"], "invalid choice"),
     (["synth", "kitti360", "{busy}", "--frames", "1", "--seed", "1"], "not empty"),
+    (["synth", "dur360bev", "{out}", "--frames", "1", "--seed", "1", "--motion-distortion"], "--motion-distortion"),
 ])
 def test_bad_input_is_one_line_and_exit_code_2(tmp_path, capsys, argv, needle):
     busy = tmp_path / "busy"

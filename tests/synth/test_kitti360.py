@@ -71,7 +71,7 @@ def test_box_centres_project_onto_their_objects(kitti360scripts, kitti360_replic
     solid = {"car", "parked_car", "van", "moving_van", "truck", "bus", "caravan", "trailer", "vending_machine",
              "trash_bin", "box"}
     frame = ground_truth["frames"][1]
-    _, renderings, _, _ = writer.simulate(frame["frame"])
+    _, renderings, _, _, _ = writer.simulate(frame["frame"])
     checked = 0
     for index, name in enumerate(("image_02", "image_03")):
         camera = kitti360scripts.project.CameraFisheye(str(kitti360_replica), SEQUENCE, 2 + index)

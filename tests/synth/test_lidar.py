@@ -120,3 +120,24 @@ def test_flat_ground_rings_follow_the_beam_elevations(factory):
             np.testing.assert_allclose(row, expected[beam], rtol=2e-4, atol=1e-3)
         elif elevation[beam] >= 0:
             assert not scan.valid[beam].any()
+
+
+def test_rolling_scan_records_each_column_from_its_own_firing_pose():
+    pattern = hdl64e_pattern(0.25)
+    clean = type(pattern)(**{**pattern.__dict__, "range_noise_std": 0.0, "dropout": 0.0})
+    wall_x, half = 30.0, 500.0     # a wall facing the sensor, the sensor driving towards it at 20 m/s
+    quad = np.array([[[wall_x, -half, -half], [wall_x, half, -half], [wall_x, half, half]],
+                     [[wall_x, -half, -half], [wall_x, half, half], [wall_x, -half, half]]], np.float32)
+    scene = SceneMesh(quad, np.zeros(2, np.int16), np.ones((2, 3), np.float32), np.full(2, -1, np.int32),
+                      np.zeros((2, 3, 2), np.float32), np.zeros(3))
+    speed = 20.0
+    time = np.arange(clean.columns) * clean.scan_period / clean.columns
+    poses = pose_from_xyz_yaw(np.stack([speed * time, 0 * time, 0 * time + 1.8], 1), 0 * time)
+    caster = Caster(scene)
+    rolling = simulate_scan(caster, poses, clean, np.random.default_rng(0))
+    snapshot = simulate_scan(caster, poses[0], clean, np.random.default_rng(0))
+    for scan, travelled in ((rolling, speed * time), (snapshot, 0 * time)):
+        assert np.array_equal(scan.time, time)
+        beams, columns = np.nonzero(scan.valid & (np.abs(scan.points[..., 1]) < 20))
+        assert len(columns) > 500
+        np.testing.assert_allclose(scan.points[beams, columns, 0], wall_x - travelled[columns], atol=2e-3)
