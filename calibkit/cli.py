@@ -8,9 +8,11 @@ from pathlib import Path
 import numpy as np
 
 from calibkit.cli_support import ArgumentParser, UserError, atomic_write_bytes, parse_pattern, run_cli
+from calibkit.dur360bev_fill import add_command as add_fill_dur360bev_command
 from calibkit.extrinsics.commands import add_commands as add_extrinsics_commands
 from calibkit.fit.commands import add_commands as add_fit_commands
 from calibkit.io import load_camera, save_camera
+from converters.synth.lidar_board import add_command as add_synth_lidar_board_command
 
 MODEL_CHOICES = ("mei", "ocam", "kb", "ds", "eucm", "pinhole")
 
@@ -120,6 +122,8 @@ def build_parser() -> ArgumentParser:
                      help="Dur360BEV-style 2:1 frames holding two back-to-back lenses, each half rotated by 90 deg")
     add_fit_commands(commands)
     add_extrinsics_commands(commands)
+    add_synth_lidar_board_command(commands)
+    add_fill_dur360bev_command(commands)
     return parser
 
 

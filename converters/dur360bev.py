@@ -5,8 +5,9 @@ vehicle frame or lever arm is published), so LIDAR_TOP's calibrated_sensor is th
 east-north-up plane about ``ENU_ORIGIN`` (equirectangular projection of the OXTS latitude/longitude, z = altitude),
 ego rotation R_z(yaw) R_y(pitch) R_x(roll) [inferred: KITTI OXTS convention, yaw 0 = east, counter-clockwise].
 Cameras: the dual-fisheye frame is split into two upright hemisphere images (undoing the stored ±90° rotations),
-co-located with and axis-aligned to the LiDAR as the official models assume; each has the ideal 203° equidistant
-OCam model ``calibkit.OCam.equidistant(H, H, 203)`` unless a fitted calibration is given (``--calibration``).
+co-located with and axis-aligned to the LiDAR as the official models assume, each with the ideal 203° equidistant
+OCam model ``calibkit.OCam.equidistant(H, H, 203)``, unless ``--calibration`` gives the file ``calibkit
+fill-dur360bev`` writes (an OCam model and T_lidar<-camera per hemisphere) or one camera file for both lenses.
 The hemisphere images are derived files, so they are always written (``--images link`` cannot apply);
 ``--images crop WxH`` writes the W x H window around each hemisphere's horizon (:mod:`converters.image_crop`).
 Labels: ``Type dz dy dx x y z yaw`` (box centre, LiDAR frame); there are no track ids, so every box is its own
@@ -24,6 +25,8 @@ import numpy as np
 from pyquaternion import Quaternion
 
 import calibkit
+from calibkit.dur360bev_fill import FORMAT as FILL_FORMAT
+from calibkit.dur360bev_rig import CHANNEL_OF_HALF, LENS_FOV_DEG, nominal_camera_from_lidar
 from calibkit.cli_support import UserError
 from converters.boxes import box_transform, count_points_in_boxes
 from converters.image_crop import crop_window, cropped_record, cut_window, write_png
@@ -39,12 +42,7 @@ CLASSES = ("car", "cyclist", "pedestrian")
 LABELS = {"Car": "car", "Bus": "car", "Truck": "car", "Pedestrian": "pedestrian", "Cyclist": "cyclist"}
 MODALITIES = ("image", "labels", "ouster_points", "oxts")
 OUSTER_FIELDS = 9           # x y z intensity t reflectivity ring ambient range(mm)
-LENS_FOV_DEG = 203.0
-# Which lens faces forward is undocumented; the dense model maps the front to the right half [inferred].
-HALVES = {"CAM_FRONT": "right", "CAM_BACK": "left"}
-# T_lidar<-camera rotations of the axis-aligned lenses (columns = camera x, y, z in the LiDAR frame).
-LIDAR_FROM_CAMERA = {"CAM_FRONT": np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]),
-                     "CAM_BACK": np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])}
+HALVES = {channel: half for half, channel in CHANNEL_OF_HALF.items()}
 ENU_ORIGIN = (54.75635, -1.54795)   # centre of the dataset's OSM box (lat, lon in degrees)
 EARTH_RADIUS = 6378137.0
 SPLITS = {"train_indices": "dur360bev_train", "test_indices": "dur360bev_test"}
@@ -110,13 +108,39 @@ def plan_scenes(root: Path, subsample: int = 1, skip_bad: bool = False) -> list[
     return plans
 
 
-@functools.lru_cache(maxsize=4)
-def hemisphere_camera(calibration: Path | None, size: int):
-    camera = calibkit.load_camera(calibration) if calibration else calibkit.OCam.equidistant(size, size, LENS_FOV_DEG)
+@functools.lru_cache(maxsize=8)
+def hemisphere_rig(calibration: Path | None, channel: str, size: int):
+    """``(camera, T_lidar<-camera (4, 4), source)`` of a hemisphere: from ``calibkit fill-dur360bev``'s JSON (its
+    OCam model and extrinsics per channel), from a single camera file (both lenses, official mounting), or the
+    official ideal 203° lens co-located with the LiDAR."""
+    pose = np.linalg.inv(nominal_camera_from_lidar(channel))
+    if calibration is None:
+        return (calibkit.OCam.equidistant(size, size, LENS_FOV_DEG), pose,
+                f"ideal equidistant {LENS_FOV_DEG:g} deg (calibkit.OCam.equidistant), as the official code")
+    document = None
+    if calibration.suffix.lower() == ".json":
+        try:
+            document = json.loads(read_text(calibration))
+        except ValueError as error:
+            raise UserError(f"{calibration}: corrupt JSON ({error})") from None
+    if isinstance(document, dict) and document.get("format") == FILL_FORMAT:
+        record = document.get("cameras", {}).get(channel)
+        try:
+            camera = calibkit.camera_from_dict({k: v for k, v in record["camera_model"].items() if k != "type"},
+                                               f"{calibration}: cameras.{channel}.camera_model")
+            pose = np.array(record["lidar_from_camera"]["matrix"], dtype=float).reshape(4, 4)
+        except (TypeError, KeyError, ValueError):
+            raise UserError(f"{calibration}: cameras.{channel}: needs camera_model and lidar_from_camera.matrix "
+                            "(a 4x4 list)") from None
+        if not np.all(np.isfinite(pose)) or not np.allclose(pose[:3, :3] @ pose[:3, :3].T, np.eye(3), atol=1e-6):
+            raise UserError(f"{calibration}: cameras.{channel}.lidar_from_camera: not a rigid transform")
+        source = f"{calibration.name}: {record.get('intrinsics_source')}; {record.get('extrinsics_source')}"
+    else:
+        camera, source = calibkit.load_camera(calibration), calibration.name
     if (camera.width, camera.height) != (size, size):
         raise UserError(f"{calibration}: calibration is for {camera.width}x{camera.height} images, the hemispheres "
                         f"are {size}x{size}")
-    return camera
+    return camera, pose, source
 
 
 def hemispheres(path: Path) -> dict[str, np.ndarray]:
@@ -175,12 +199,11 @@ def read_oxts(path: Path) -> np.ndarray:
     return pose
 
 
-def camera_record(camera, calibration: Path | None, channel: str, pose: np.ndarray, window) -> dict:
+def camera_record(camera, source: str, channel: str, pose: np.ndarray, window) -> dict:
     """calibrated_sensor row of a hemisphere (C3: OCam K, f = -ss[0]), with its ``--images crop`` window if any."""
     f = -camera.ss[0]
     document = camera.to_dict()
-    document["source"] = str(calibration.name) if calibration else \
-        f"ideal equidistant {LENS_FOV_DEG:g} deg (calibkit.OCam.equidistant), as the official code"
+    document["source"] = source
     model = {"type": document["model"], **document}
     intrinsic = [[f, 0.0, camera.yc], [0.0, camera.c * f, camera.xc], [0.0, 0.0, 1.0]]
     if window is not None:
@@ -229,15 +252,13 @@ def convert_scene(root: Path, out: Path, plan: ScenePlan, options: Options) -> S
         readings = [(LIDAR, f"samples/{LIDAR}/dur360bev__{LIDAR}__{stem}.pcd.bin", "pcd", 0, 0, stamp)]
         write_lidar(points, out / readings[0][1])
         for channel, image in images.items():
-            camera = hemisphere_camera(calibration, image.shape[0])
-            pose = np.eye(4)
-            pose[:3, :3] = LIDAR_FROM_CAMERA[channel]
+            camera, pose, source = hemisphere_rig(calibration, channel, image.shape[0])
             if channel not in windows:
                 windows[channel] = crop_window(camera, pose, options.crop, f"{options.calibration or 'ideal model'} "
                                                f"({channel})") if options.images == "crop" else None
                 tables["sensor"].append({"token": token("sensor", DATASET, channel), "channel": channel,
                                          "modality": "camera"})
-                tables["calibrated_sensor"].append(camera_record(camera, calibration, channel, pose, windows[channel]))
+                tables["calibrated_sensor"].append(camera_record(camera, source, channel, pose, windows[channel]))
             filename = f"samples/{channel}/dur360bev__{channel}__{stem}.png"
             write_png(image if windows[channel] is None else
                       cut_window(image, camera.size, windows[channel], f"{root / 'image' / 'data' / stem}.png"),

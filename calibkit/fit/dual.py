@@ -1,7 +1,8 @@
 """Dur360BEV dual-fisheye frames: split into upright lens images, map pixels back, and the rigid lens transform.
 
-A stored frame (H, 2H) holds the front lens in the left half rotated 90° counter-clockwise and the rear lens in
-the right half rotated 90° clockwise (``converters.synth.dur360bev.pack_dual_fisheye``).  Upright pixels are those
+A stored frame (H, 2H) holds the rear lens in the left half rotated 90° counter-clockwise and the front lens in
+the right half rotated 90° clockwise; the front lens is the right half of the loader's pre-processed image, as
+``convertkit dur360bev`` names it CAM_FRONT (:mod:`calibkit.dur360bev_rig`).  Upright pixels are those
 of each lens's own camera (OpenCV frame); ``front_from_rear`` (4, 4) maps rear-camera points into the front camera.
 """
 from __future__ import annotations
@@ -21,14 +22,14 @@ def split_dual(image: np.ndarray) -> dict[str, np.ndarray]:
     height, width = image.shape[:2]
     if width != 2 * height:
         raise CalibrationError(f"dual-fisheye frames must be twice as wide as high, got {width}x{height}")
-    return {"front": np.ascontiguousarray(np.rot90(image[:, :height], -1)),
-            "rear": np.ascontiguousarray(np.rot90(image[:, height:], 1))}
+    return {"front": np.ascontiguousarray(np.rot90(image[:, height:], 1)),
+            "rear": np.ascontiguousarray(np.rot90(image[:, :height], -1))}
 
 
 def stored_from_upright(pixels: np.ndarray, height: int, lens: str) -> np.ndarray:
     """Upright lens pixels (..., 2) -> pixels (..., 2) of the stored frame."""
     u, v = pixels[..., 0], pixels[..., 1]
-    if lens == "front":
+    if lens == "rear":
         return np.stack([v, height - 1 - u], -1)
     return np.stack([2 * height - 1 - v, u], -1)
 
@@ -36,7 +37,7 @@ def stored_from_upright(pixels: np.ndarray, height: int, lens: str) -> np.ndarra
 def upright_from_stored(pixels: np.ndarray, height: int, lens: str) -> np.ndarray:
     """Stored-frame pixels (..., 2) -> upright pixels (..., 2) of ``lens``."""
     s, t = pixels[..., 0], pixels[..., 1]
-    if lens == "front":
+    if lens == "rear":
         return np.stack([height - 1 - t, s], -1)
     return np.stack([t, 2 * height - 1 - s], -1)
 

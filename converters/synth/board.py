@@ -129,7 +129,8 @@ def write_board_set(camera_file, out: Path, views: int, pattern: tuple[int, int]
                     dual_fisheye: bool = False) -> None:
     """Write ``views`` board images (``view_%03d.png``) and ``synthetic_ground_truth.json`` into ``out``
     (for ``calibkit synth-board``).  With ``dual_fisheye`` each frame is a Dur360BEV-style 2H x H image of two
-    back-to-back copies of the lens (left half = front lens), corners given in the stored frame."""
+    back-to-back copies of the lens (right half = front lens, as Dur360BEV's CAM_FRONT), corners given in the
+    stored frame."""
     camera = calibkit.load_camera(camera_file)
     table = calibkit.ray_table(camera)
     rng = np.random.default_rng(np.random.SeedSequence([seed, 0xB0A2D]))
@@ -144,9 +145,9 @@ def write_board_set(camera_file, out: Path, views: int, pattern: tuple[int, int]
         if dual_fisheye:
             other = render_board(camera, DUAL_FRONT_FROM_REAR @ pose, pattern, square, rng, table)
             front, rear = (view, other) if lens == "front" else (other, view)
-            image = pack_dual_fisheye(front.image, rear.image)
-            corners = {"front": dual_stored_pixels(front.corners, camera.height, "left"),
-                       "rear": dual_stored_pixels(rear.corners, camera.height, "right")}
+            image = pack_dual_fisheye(rear.image, front.image)
+            corners = {"front": dual_stored_pixels(front.corners, camera.height, "right"),
+                       "rear": dual_stored_pixels(rear.corners, camera.height, "left")}
             write_png(out / name, np.repeat(image[..., None], 3, -1))
             records.append({"file": name, "front_from_board": rounded(front.camera_from_board, 9),
                             "corners": {k: _nullable(v) for k, v in corners.items()}})

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import calibkit
 import numpy as np
+from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
 from converters.synth.boxes import points_in_boxes, transform_box
@@ -39,6 +40,11 @@ LIDAR_FROM_LENS_ROTATION = {
     "front": np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]),
     "rear": np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]),
 }
+# The spherical camera's body is not exactly where the official code assumes it (co-located, axis-aligned): it sits
+# 6 cm above the LiDAR and is turned by a fraction of a degree, as a hand-mounted rig would be [inferred].  This is
+# what ``calibkit fill-dur360bev`` has to find.
+LIDAR_FROM_CAMERA_BODY = pose_matrix(Rotation.from_euler("xyz", [0.3, -0.5, 0.8], degrees=True).as_matrix(),
+                                     [0.0, 0.0, 0.06])
 TYPE_OF_KIND = "dur360bev"
 TEST_BLOCK = (0.7015, 0.1)     # the official test split: a contiguous block at 70 % of the sequence, 10 % long
 DATAFORMAT = {
@@ -73,7 +79,7 @@ class Dur360bevWriter:
         table = calibkit.ray_table(self.lens)
         valid = within_field_of_view(table.rays, table.valid, LENS_FOV_DEG)
         self.vehicle_from_lidar = pose_matrix(np.eye(3), [LIDAR_X, 0.0, LIDAR_HEIGHT])
-        self.lidar_from_lens = {name: pose_matrix(rotation, np.zeros(3))
+        self.lidar_from_lens = {name: LIDAR_FROM_CAMERA_BODY @ pose_matrix(rotation, np.zeros(3))
                                 for name, rotation in LIDAR_FROM_LENS_ROTATION.items()}
         self.views = {name: camera_view(table.rays, valid, self.vehicle_from_lidar @ lens)
                       for name, lens in self.lidar_from_lens.items()}

@@ -154,11 +154,11 @@ def test_dual_split_and_pixel_maps_round_trip():
     front, rear = rng.integers(0, 255, (2, 40, 40), dtype=np.uint8)
     from converters.synth.dur360bev import pack_dual_fisheye
 
-    halves = split_dual(pack_dual_fisheye(front, rear))
+    halves = split_dual(pack_dual_fisheye(rear, front))
     np.testing.assert_array_equal(halves["front"], front)
     np.testing.assert_array_equal(halves["rear"], rear)
     pixels = rng.uniform(0, 39, (10, 2))
-    for lens, side in (("front", "left"), ("rear", "right")):
+    for lens, side in (("front", "right"), ("rear", "left")):
         stored = stored_from_upright(pixels, 40, lens)
         np.testing.assert_allclose(stored, synth.dual_stored_pixels(pixels, 40, side))
         np.testing.assert_allclose(upright_from_stored(stored, 40, lens), pixels)

@@ -11,6 +11,7 @@ from converters_store import devkit_verdict, ground_truth_submission, present_cl
 from pyquaternion import Quaternion
 
 import calibkit
+from calibkit.dur360bev_rig import nominal_camera_from_lidar
 import eval as evaluation
 from converters.cli import main as convertkit
 from converters.synth.dur360bev import pack_dual_fisheye
@@ -54,8 +55,9 @@ def test_boxes_in_lidar_frame_equal_simulator_ground_truth(dur360bev_replica, du
 
 
 def test_hemisphere_images_and_cameras(dur360bev_replica, dur360bev_store):
-    """The two stored images re-packed by the simulator give the source frame; the stored pose and ideal 203°
-    equidistant model project box centres as the simulator's lenses."""
+    """The two stored images re-packed by the simulator give the source frame; without a calibration the stored
+    model is the ideal 203° lens and the pose the official assumption (co-located, axis-aligned), which projects box
+    centres within the simulated mounting error (~1°, 6 cm) of the true lenses."""
     t = tables(dur360bev_store, VERSION)
     truth = json.loads((dur360bev_replica / "synthetic_ground_truth.json").read_text())
     reference = calibkit.camera_from_dict(truth["calibration"]["lens"])
@@ -70,15 +72,20 @@ def test_hemisphere_images_and_cameras(dur360bev_replica, dur360bev_store):
         centres = np.array([b["center_lidar"] for b in frame["boxes"]])
         for channel, cs in (("CAM_FRONT", cs_front), ("CAM_BACK", cs_back)):
             assert cs["camera_model"]["source"].startswith("ideal equidistant 203 deg")
+            np.testing.assert_allclose(Quaternion(cs["rotation"]).rotation_matrix,
+                                       np.linalg.inv(nominal_camera_from_lidar(channel))[:3, :3], atol=1e-12)
+            assert cs["translation"] == [0.0, 0.0, 0.0]
             lidar_from_lens = np.array(truth["calibration"]["lidar_from_lens"][LENS_OF[channel]])
-            np.testing.assert_allclose(Quaternion(cs["rotation"]).rotation_matrix, lidar_from_lens[:3, :3], atol=1e-12)
             expected, valid = reference.project((centres - lidar_from_lens[:3, 3]) @ lidar_from_lens[:3, :3])
             camera = calibkit.camera_from_dict(cs["camera_model"])
+            assert camera == reference
             q = Quaternion(cs["rotation"])
             uv, stored_valid = camera.project(np.array([q.inverse.rotate(c - cs["translation"]) for c in centres]))
-            assert np.array_equal(valid, stored_valid)
-            np.testing.assert_allclose(uv[valid], expected[valid], atol=1e-6)
-            landed += int(valid.sum())
+            both = valid & stored_valid & (np.linalg.norm(centres, axis=1) > 5)
+            offset = np.linalg.norm(uv[both] - expected[both], axis=1)
+            pixels_per_degree = camera.width / 203.0
+            assert 0.2 * pixels_per_degree < np.median(offset) < 3 * pixels_per_degree
+            landed += int(both.sum())
     assert landed > 10
 
 
