@@ -1,9 +1,11 @@
 """The toolkit's main job on embedded synthetic data (``make demo``): simulate, calibrate, convert, train, rank.
 
-Steps: the packaged KITTI-360 rig's field of view; a synthetic KITTI-360 replica; a dual-fisheye board set for a
-Dur360BEV-style 203° rig and ``calibkit fit-ocam`` on it (fit quality against the known truth); conversion to a
-nuScenes store and its check; brief training of GA-HF (C), a LiDAR-only and a camera-only model; inference; an
-``evalkit leaderboard`` over the three submissions plus a deliberately weak one.  Everything goes under ``--out``.
+Steps: the packaged KITTI-360 rig's field of view; synthetic KITTI-360, Dur360BEV and Fisheye3DOD replicas; a
+dual-fisheye board set for a Dur360BEV-style 203° rig and ``calibkit fit-ocam`` on it (fit quality against the
+known truth); conversion of every replica to a nuScenes store and its check; brief training of GA-HF (C), a
+LiDAR-only and a camera-only model on the KITTI-360 store; inference; an ``evalkit leaderboard`` over the three
+submissions plus a deliberately weak one; the attention map and a qualitative figure.  Everything goes under
+``--out``; ``OUT/index.html`` links it all.
 """
 from __future__ import annotations
 
@@ -18,8 +20,12 @@ import numpy as np
 from calibkit.cli_support import ArgumentParser, UserError, run_cli
 
 MODELS = (("GA-HF (C)", "ga_hf_c"), ("CenterPoint (LiDAR)", "centerpoint"), ("DAP-BEVDet (camera)", "dap_bevdet"))
-SIZES = {"quick": dict(frames=6, scale=0.25, steps=3, views=8, size="tiny"),
-         "full": dict(frames=24, scale=0.5, steps=60, views=16, size="small")}
+# steps per model: about three CPU-minutes each at the full size (GA-HF ~1 s/step, CenterPoint ~0.5 s/step)
+SIZES = {"quick": dict(frames=6, other_frames=3, scale=0.25, views=8, size="tiny", board_poses=10,
+                       steps={"ga_hf_c": 30, "centerpoint": 30, "dap_bevdet": 10}),
+         "full": dict(frames=40, other_frames=16, scale=0.5, views=16, size="small", board_poses=20,
+                      steps={"ga_hf_c": 150, "centerpoint": 300, "dap_bevdet": 120})}
+WEAK = "GA-HF boxes moved/turned/shrunk (weak)"
 
 
 def _call(program, argv):
@@ -30,32 +36,38 @@ def _call(program, argv):
 
 
 def _weak_submission(source: Path, target: Path) -> None:
-    """A deliberately weak submission: the GA-HF boxes moved 3 m sideways."""
+    """A deliberately weak submission: the GA-HF boxes moved 3 m sideways, turned by 90° and shrunk to half size."""
+    from pyquaternion import Quaternion
+
+    quarter_turn = Quaternion(axis=[0.0, 0.0, 1.0], angle=np.pi / 2)
     submission = json.loads(source.read_text())
     for boxes in submission["results"].values():
         for box in boxes:
             box["translation"][1] += 3.0
+            box["size"] = [0.5 * value for value in box["size"]]
+            box["rotation"] = [float(v) for v in (quarter_turn * Quaternion(box["rotation"])).elements]
     target.write_text(json.dumps(submission))
 
 
-def _fit_quality(folder: Path, truth_file: Path) -> str:
-    import calibkit
+def _first_sample(store: Path, split: str) -> str:
+    """Token of the first sample of the first scene of ``split`` (splits.json lists scene names)."""
+    from fusion.data.store import table_folder
 
-    truth = calibkit.load_camera(truth_file)
-    lines = []
-    for lens in ("front", "rear"):
-        fitted = calibkit.load_camera(folder / f"camera_{lens}.json")
-        centre = np.hypot(fitted.xc - truth.xc, fitted.yc - truth.yc)
-        lines.append(f"{lens} lens principal point {centre:.2f} px from the truth")
-    return "; ".join(lines)
+    tables = table_folder(store)
+    scene_name = json.loads((tables / "splits.json").read_text())[split][0]
+    scenes = json.loads((tables / "scene.json").read_text())
+    return next(scene["first_sample_token"] for scene in scenes if scene["name"] == scene_name)
 
 
 def _main(argv=None) -> int:
+    import calibkit as ck
     from calibkit.cli import main as calibkit
     from calibkit.demo import main as rig_demo
     from converters.cli import main as convertkit
     from eval.cli import main as evalkit
     from fusion.cli import main as fusionkit
+    from fusion.demo_report import (board_extrinsics_quality, dur360bev_fill_quality, leaderboard_rows,
+                                    lens_fit_quality, write_index)
 
     parser = ArgumentParser(prog="python -m fusion.demo", description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="demo-output", help="output folder (default demo-output)")
@@ -66,51 +78,95 @@ def _main(argv=None) -> int:
     work = out / "work"
     shutil.rmtree(work, ignore_errors=True)
     work.mkdir(parents=True)
-    replica, store, boards, lens = work / "kitti360", work / "store-kitti360", work / "boards", work / "lens_203.json"
-    import calibkit as ck
+    boards, lens = work / "boards", ck.OCam.equidistant(640, 640, 203.0)
+    lens_file = work / "lens_203.json"
+    kitti360_camera = work / "kitti360" / "calibration" / "image_02.yaml"
+    store = {name: work / f"store-{name}" for name in ("kitti360", "dur360bev", "fisheye3dod")}
 
-    steps = [
-        ("field of view of the packaged KITTI-360 rig", lambda: _call(rig_demo, ["--out", str(out)])),
-        ("synthesise a KITTI-360 replica", lambda: _call(convertkit, [
-            "synth", "kitti360", str(replica), "--frames", str(settings["frames"]), "--seed", "0",
-            "--scale", str(settings["scale"]), "--quiet"])),
-        ("render a dual-fisheye board set (203° lenses)", lambda: (ck.OCam.equidistant(640, 640, 203.0).save(lens),
-                                                                   _call(calibkit, [
-            "synth-board", str(lens), str(boards), "--views", str(settings["views"]), "--pattern", "9x6",
+    steps = [("field of view of the packaged KITTI-360 rig", lambda: _call(rig_demo, ["--out", str(out)]))]
+    for name in store:
+        frames = settings["frames" if name == "kitti360" else "other_frames"]
+        scale = 1.0 if name == "dur360bev" else settings["scale"]  # native 1280x640, as the board set's rig
+        steps.append((f"synthesise a {name} replica", lambda name=name, frames=frames, scale=scale: _call(
+            convertkit, ["synth", name, str(work / name), "--frames", str(frames), "--seed", "0", "--scale",
+                         str(scale), "--quiet"])))
+    steps += [
+        ("render a dual-fisheye board set (203° lenses)", lambda: (lens.save(lens_file), _call(calibkit, [
+            "synth-board", str(lens_file), str(boards), "--views", str(settings["views"]), "--pattern", "9x6",
             "--square", "0.05", "--seed", "0", "--dual-fisheye"]))),
         ("calibkit fit-ocam --dual-fisheye", lambda: _call(calibkit, [
             "fit-ocam", str(boards), "--pattern", "9x6", "--square", "0.05", "--dual-fisheye",
             "--out", str(out / "calibration")])),
-        ("convert the replica to a nuScenes store", lambda: _call(convertkit, [
-            "kitti360", str(replica), str(store), "--quiet"])),
-        ("check the store", lambda: _call(convertkit, ["check", str(store)])),
+        ("render a LiDAR + camera board scene (KITTI-360 image_02 rig)", lambda: _call(calibkit, [
+            "synth-lidar-board", str(work / "lidar-board"), "--camera", str(kitti360_camera), "--poses",
+            str(settings["board_poses"]), "--seed", "0"])),
+        ("calibkit fit-extrinsics --method board", lambda: _call(calibkit, [
+            "fit-extrinsics", "--method", "board", "--camera", str(work / "lidar-board" / "camera.json"),
+            "--lidar", str(work / "lidar-board" / "lidar"), "--images", str(work / "lidar-board" / "image"),
+            "--pattern", "7x5", "--square", "0.1", "--out", str(out / "extrinsics")])),
+        ("calibkit fill-dur360bev (board set + the replica's own frames)", lambda: _call(calibkit, [
+            "fill-dur360bev", str(work / "dur360bev"), "--boards", str(boards), "--pattern", "9x6", "--square",
+            "0.05", "--frames", str(settings["other_frames"]), "--out", str(out / "dur360bev_calibration.json")])),
     ]
+    for name, path in store.items():
+        extra = ["--calibration", str(out / "dur360bev_calibration.json")] if name == "dur360bev" else []
+        steps.append((f"convert the {name} replica to a nuScenes store", lambda name=name, path=path, extra=extra:
+                      _call(convertkit, [name, str(work / name), str(path), "--quiet", *extra])))
+        steps.append((f"check the {name} store", lambda path=path: _call(convertkit, ["check", str(path)])))
     for title, config in MODELS:
         run = work / f"run_{config}"
         steps.append((f"train {title}", lambda config=config, run=run: _call(fusionkit, [
-            "train", "--config", config, "--dataset", "kitti360", "--size", settings["size"], "--data", str(store),
-            "--out", str(run), "--max-steps", str(settings["steps"]), "--split", "kitti360_train",
-            "--workers", "0"])))
+            "train", "--config", config, "--dataset", "kitti360", "--size", settings["size"], "--data",
+            str(store["kitti360"]), "--out", str(run), "--max-steps", str(settings["steps"][config]), "--split",
+            "kitti360_train", "--workers", "0"])))
         steps.append((f"inference {title}", lambda run=run, config=config: _call(fusionkit, [
-            "test", "--checkpoint", str(run / "checkpoint.pt"), "--data", str(store), "--split", "kitti360_val",
-            "--out", str(work / f"results_{config}.json"), "--workers", "0"])))
-    names = ",".join([title for title, _ in MODELS] + ["GA-HF boxes moved 3 m (weak)"])
+            "test", "--checkpoint", str(run / "checkpoint.pt"), "--data", str(store["kitti360"]), "--split",
+            "kitti360_val", "--out", str(work / f"results_{config}.json"), "--workers", "0"])))
+    names = ",".join([title for title, _ in MODELS] + [WEAK])
     steps.append(("a deliberately weak submission", lambda: _weak_submission(
         work / "results_ga_hf_c.json", work / "results_weak.json")))
     steps.append(("evalkit leaderboard", lambda: _call(evalkit, [
-        "leaderboard", "--gt", str(store), "--split", "kitti360_val", "--preset", "kitti360", "--sectors", "4",
-        *[str(work / f"results_{config}.json") for _, config in MODELS], str(work / "results_weak.json"),
-        "--names", names, "--out", str(out / "leaderboard")])))
+        "leaderboard", "--gt", str(store["kitti360"]), "--split", "kitti360_val", "--preset", "kitti360",
+        "--sectors", "4", *[str(work / f"results_{config}.json") for _, config in MODELS],
+        str(work / "results_weak.json"), "--names", names, "--out", str(out / "leaderboard")])))
+    checkpoint = str(work / "run_ga_hf_c" / "checkpoint.pt")
+    steps.append(("GA-HF attention map M_s", lambda: _call(fusionkit, [
+        "attention", "--checkpoint", checkpoint, "--data", str(store["kitti360"]), "--split", "kitti360_val",
+        "--samples", "4", "--out", str(out / "attention.png")])))
+    steps.append(("qualitative figure", lambda: _call(fusionkit, [
+        "show", "--checkpoint", checkpoint, "--data", str(store["kitti360"]), "--sample",
+        _first_sample(store["kitti360"], "kitti360_val"), "--out", str(out / "qualitative.png")])))
     start = time.perf_counter()
     for index, (title, action) in enumerate(steps, start=1):
         print(f"\n[{index}/{len(steps)}] {title}", flush=True)
+        began = time.perf_counter()
         try:
             action()
         except UserError as error:
             raise UserError(f"step {index} ({title}) failed: {error}") from None
-    print(f"\ncalibration: {_fit_quality(out / 'calibration', lens)}")
-    print(f"done in {time.perf_counter() - start:.0f} s; open {out / 'leaderboard' / 'leaderboard.html'} "
-          f"and {out / 'calibration' / 'report.html'}")
+        print(f"    ({time.perf_counter() - began:.0f} s)", flush=True)
+    ranking = leaderboard_rows(out / "leaderboard" / "leaderboard.md")
+    summary = {"lens fit vs truth": lens_fit_quality(out / "calibration", lens),
+               "board extrinsics vs truth": board_extrinsics_quality(
+                   out / "extrinsics" / "extrinsics.json", work / "lidar-board" / "synthetic_ground_truth.json"),
+               "Dur360BEV fill-in extrinsics vs truth": dur360bev_fill_quality(
+                   out / "dur360bev_calibration.json", work / "dur360bev" / "synthetic_ground_truth.json"),
+               "leaderboard (best first)": ranking,
+               "stores": {name: str(path) for name, path in store.items()},
+               "seconds": round(time.perf_counter() - start, 1)}
+    index = write_index(out, summary, [
+        ("KITTI-360 rig field of view", "fov.png"), ("sector breakdown", "leaderboard/sectors.png"),
+        ("GA-HF spatial attention M_s", "attention.png"), ("GA-HF predictions (qualitative)", "qualitative.png")],
+        [("leaderboard", "leaderboard/leaderboard.html"), ("dual-fisheye calibration", "calibration/report.html"),
+         ("LiDAR-camera extrinsics (board method)", "extrinsics/report.html"),
+         ("Dur360BEV calibration fill-in", "dur360bev_calibration.json")])
+    for lens_name, figures in summary["lens fit vs truth"].items():
+        print(f"{lens_name} lens: principal point {figures['principal_point_error_px']:.2f} px, largest ray error "
+              f"{figures['max_ray_error_deg']:.3f} deg from the truth")
+    for title in ("board extrinsics vs truth", "Dur360BEV fill-in extrinsics vs truth"):
+        print(f"{title}: {json.dumps(summary[title])}")
+    print("leaderboard: " + " > ".join(ranking))
+    print(f"done in {summary['seconds']:.0f} s; open {index}")
     return 0
 
 

@@ -1,0 +1,80 @@
+"""The demo's summary: the figures a newcomer looks at first, as ``index.html`` beside the artefacts."""
+from __future__ import annotations
+
+import html
+import json
+from pathlib import Path
+
+import numpy as np
+
+from calibkit.cli_support import atomic_write_text
+
+
+def lens_fit_quality(folder: Path, truth) -> dict:
+    """Per lens of a dual-fisheye fit: principal-point error (px) and the largest ray-direction error (deg) over
+    the lens's image circle, against the simulated lens ``truth``."""
+    import calibkit
+
+    out = {}
+    v, u = np.mgrid[0:truth.height:8, 0:truth.width:8].reshape(2, -1).astype(float)
+    rays_true, valid_true = truth.unproject(np.stack([u, v], -1))
+    for lens in ("front", "rear"):
+        fitted = calibkit.load_camera(folder / f"camera_{lens}.json")
+        rays, valid = fitted.unproject(np.stack([u, v], -1))
+        both = np.asarray(valid) & np.asarray(valid_true)
+        cosine = np.clip(np.sum(np.asarray(rays)[both] * np.asarray(rays_true)[both], axis=1), -1, 1)
+        out[lens] = {"principal_point_error_px": float(np.hypot(fitted.xc - truth.xc, fitted.yc - truth.yc)),
+                     "max_ray_error_deg": float(np.degrees(np.arccos(cosine)).max())}
+    return out
+
+
+def leaderboard_rows(markdown: Path) -> list[str]:
+    """Method names of the leaderboard's first table, best first."""
+    rows = []
+    for line in markdown.read_text().splitlines():
+        if line.startswith("| ") and not line.startswith("| Method"):
+            rows.append(line.split("|")[1].strip().strip("*_"))
+        elif rows and not line.strip():
+            break
+    return rows
+
+
+def write_index(out: Path, summary: dict, figures: list[tuple[str, str]], reports: list[tuple[str, str]]) -> Path:
+    """``out/index.html``: the summary as a table, links to the reports and the figures (paths relative to out)."""
+    cells = "".join(f"<tr><td>{html.escape(k)}</td><td>{html.escape(json.dumps(v) if not isinstance(v, str) else v)}"
+                    "</td></tr>" for k, v in summary.items())
+    links = "".join(f"<li><a href='{html.escape(p)}'>{html.escape(t)}</a></li>" for t, p in reports)
+    images = "".join(f"<figure><img src='{html.escape(p)}' width='720'><figcaption>{html.escape(t)}</figcaption>"
+                     "</figure>" for t, p in figures)
+    page = ("<!doctype html><html><head><meta charset='utf-8'><title>GA-HF toolkit demo</title><style>"
+            "body{font-family:sans-serif;max-width:1000px;margin:auto}td{padding:2px 8px;border-bottom:1px solid #ddd}"
+            "</style></head><body><h1>GA-HF toolkit demo</h1><table>" + cells + "</table><h2>Reports</h2><ul>"
+            + links + "</ul><h2>Figures</h2>" + images + "</body></html>\n")
+    path = out / "index.html"
+    atomic_write_text(path, page)
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    return path
+
+
+def transform_errors(fitted: np.ndarray, truth: np.ndarray) -> dict:
+    """Rotation (deg) and translation (cm) between two 4x4 transforms."""
+    from calibkit.extrinsics.rigid import rotation_angle_deg
+
+    return {"rotation_error_deg": rotation_angle_deg(fitted, truth),
+            "translation_error_cm": float(100 * np.linalg.norm(fitted[:3, 3] - truth[:3, 3]))}
+
+
+def board_extrinsics_quality(extrinsics: Path, truth: Path) -> dict:
+    """``fit-extrinsics --method board`` against the scene's ``synthetic_ground_truth.json``."""
+    fitted = json.loads(extrinsics.read_text())["cameras"][0]["camera_from_lidar"]["matrix"]
+    expected = json.loads(truth.read_text())["camera_from_lidar"]  # the (first) camera's 4x4
+    return transform_errors(np.array(fitted), np.array(expected))
+
+
+def dur360bev_fill_quality(calibration: Path, truth: Path) -> dict:
+    """``fill-dur360bev``'s LiDAR extrinsics per hemisphere against the replica's ground truth."""
+    document = json.loads(calibration.read_text())
+    lidar_from_lens = json.loads(truth.read_text())["calibration"]["lidar_from_lens"]
+    return {channel: transform_errors(np.array(document["cameras"][channel]["camera_from_lidar"]["matrix"]),
+                                      np.linalg.inv(np.array(lidar_from_lens[lens])))
+            for lens, channel in (("front", "CAM_FRONT"), ("rear", "CAM_BACK"))}
