@@ -20,6 +20,7 @@ from pyquaternion import Quaternion
 import calibkit
 from calibkit.cli_support import UserError
 from converters.nuscenes_store import TABLES
+from converters.work import read_json
 
 PREDEFINED_SPLITS = ("train", "val", "test", "mini_train", "mini_val", "train_detect", "train_track")
 UNIT_TOLERANCE = 1e-6
@@ -52,12 +53,7 @@ def load_tables(folder: Path) -> dict[str, list[dict]]:
     tables = {}
     for name in TABLES:
         path = folder / f"{name}.json"
-        try:
-            rows = json.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise UserError(f"{path}: missing table") from None
-        except (OSError, ValueError) as error:
-            raise UserError(f"{path}: unreadable table ({error})") from None
+        rows = read_json(path, "table")
         if not isinstance(rows, list) or not all(isinstance(r, dict) and "token" in r for r in rows):
             raise UserError(f"{path}: must be a list of records with a 'token'")
         tables[name] = rows

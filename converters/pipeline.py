@@ -26,7 +26,7 @@ from tqdm import tqdm
 
 from calibkit.cli_support import UserError, atomic_write_text
 from converters.nuscenes_store import FRAGMENTS, dumps, fragment_done, merge_fragments, write_fragment
-from converters.work import BadInput, SceneResult
+from converters.work import BadInput, SceneResult, read_json
 
 REPORT = "conversion_report.json"
 PLAN = ".plan.json"
@@ -132,12 +132,7 @@ def record_plan(out: Path, plan: dict) -> None:
 
 def read_plan(out: Path) -> dict:
     path = out / PLAN
-    try:
-        plan = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise UserError(f"{path}: missing; not a convertkit output folder") from None
-    except (OSError, ValueError) as error:
-        raise UserError(f"{path}: unreadable plan ({error})") from None
+    plan = read_json(path, "plan", "missing; not a convertkit output folder")
     if not isinstance(plan, dict) or set(plan) != {"dataset", "version", "scenes", "options"}:
         raise UserError(f"{path}: field 'dataset', 'version', 'scenes' or 'options' missing")
     return plan

@@ -1,6 +1,7 @@
 """The unit of conversion work shared by the dataset converters: a planned scene, the options and the result."""
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -45,6 +46,16 @@ def read_text(path: Path) -> str:
         raise BadInput(f"{path}: missing") from None
     except (OSError, UnicodeDecodeError) as error:
         raise BadInput(f"{path}: unreadable ({error})") from None
+
+
+def read_json(path: Path, what: str, missing: str | None = None):
+    """The JSON document in ``path``; a missing or unreadable file is a UserError naming it and ``what`` it is."""
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise UserError(f"{path}: {missing or 'missing ' + what}") from None
+    except (OSError, ValueError) as error:
+        raise UserError(f"{path}: unreadable {what} ({error})") from None
 
 
 def read_scan_records(path: Path, fields: int) -> np.ndarray:
