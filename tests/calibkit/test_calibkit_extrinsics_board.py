@@ -31,7 +31,7 @@ def _fit(tmp_path, cameras, lidar, images, out="out", extra=()):
 def single(tmp_path_factory):
     folder = tmp_path_factory.mktemp("board-single")
     calibkit.save_camera(calibkit.OCam.equidistant(640, 640, 185.0, order=6), folder / "lens.json")
-    assert main(["synth-lidar-board", str(folder / "set"), "--camera", str(folder / "lens.json"), "--poses", "12",
+    assert main(["synth-lidar-board", str(folder / "set"), "--camera", str(folder / "lens.json"), "--poses", "20",
                  "--seed", "7"]) == 0
     return folder / "set"
 
@@ -64,7 +64,7 @@ def test_single_camera_through_the_cli(single, tmp_path, capsys):
     std = np.array(camera["translation_std_m"])
     assert np.all(std > 0) and translation_error < 5 * np.linalg.norm(std) + 1e-3
     assert np.all(np.array(camera["rotation_std_deg"]) > 0)
-    assert len(camera["per_frame"]) == 12 and camera["residual_unit"] == "mm"
+    assert len(camera["per_frame"]) == 20 and camera["residual_unit"] == "mm"
     for frame in camera["per_frame"]:  # LiDAR returns against the plane the camera alone saw: noise, no offset
         assert frame["plane_rms_mm"] < 1.2e3 * RANGE_NOISE_M and abs(frame["plane_mean_mm"]) < 4.0
     assert (out / "report.html").is_file() and list(out.glob("overlay_*.png"))
