@@ -77,6 +77,10 @@ def find_board_plane(points: np.ndarray, pattern, square: float) -> BoardPlane |
         inliers = np.asarray(inliers, dtype=int)
         if len(inliers) < MIN_BOARD_POINTS:
             break
+        # open3d's RANSAC runs on several threads, so its sample (and inlier set) varies from run to run: refit the
+        # plane to its inliers and take every point near that, which makes the selection reproducible
+        normal, offset = fit_plane(remaining[inliers])
+        inliers = np.nonzero(np.abs(remaining @ normal - offset) <= RANSAC_THRESHOLD_M)[0]
         plane_points = remaining[inliers]
         normal, _ = fit_plane(plane_points)
         for patch in _patches(plane_points, normal):
