@@ -6,6 +6,7 @@ half of the loader's pre-processed image [inferred from the dense model], the re
 """
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 LENS_FOV_DEG = 203.0
@@ -28,5 +29,6 @@ def upright_halves(image: np.ndarray) -> dict[str, np.ndarray]:
     """Upright hemisphere images ``{channel: (H, H, ...)}`` of a stored ``(H, 2H, ...)`` dual-fisheye frame: the
     loader's ``pre_dualfisheye`` (left half rotated 90° clockwise, right half 90° counter-clockwise)."""
     height = image.shape[0]
-    halves = {"left": np.rot90(image[:, :height], -1), "right": np.rot90(image[:, height:], 1)}
-    return {CHANNEL_OF_HALF[side]: np.ascontiguousarray(half) for side, half in halves.items()}
+    halves = {"left": cv2.rotate(image[:, :height], cv2.ROTATE_90_CLOCKWISE),
+              "right": cv2.rotate(image[:, height:], cv2.ROTATE_90_COUNTERCLOCKWISE)}
+    return {channel: halves[side] for side, channel in CHANNEL_OF_HALF.items()}

@@ -26,7 +26,7 @@ from pyquaternion import Quaternion
 
 import calibkit
 from calibkit.dur360bev_fill import FORMAT as FILL_FORMAT
-from calibkit.dur360bev_rig import CHANNEL_OF_HALF, LENS_FOV_DEG, nominal_camera_from_lidar
+from calibkit.dur360bev_rig import CHANNEL_OF_HALF, LENS_FOV_DEG, nominal_camera_from_lidar, upright_halves
 from calibkit.cli_support import UserError
 from converters.boxes import box_transform, count_points_in_boxes
 from converters.image_crop import crop_window, cropped_record, cut_window, write_png
@@ -42,7 +42,6 @@ CLASSES = ("car", "cyclist", "pedestrian")
 LABELS = {"Car": "car", "Bus": "car", "Truck": "car", "Pedestrian": "pedestrian", "Cyclist": "cyclist"}
 MODALITIES = ("image", "labels", "ouster_points", "oxts")
 OUSTER_FIELDS = 9           # x y z intensity t reflectivity ring ambient range(mm)
-HALVES = {channel: half for half, channel in CHANNEL_OF_HALF.items()}
 ENU_ORIGIN = (54.75635, -1.54795)   # centre of the dataset's OSM box (lat, lon in degrees)
 EARTH_RADIUS = 6378137.0
 SPLITS = {"train_indices": "dur360bev_train", "test_indices": "dur360bev_test"}
@@ -151,9 +150,7 @@ def hemispheres(path: Path) -> dict[str, np.ndarray]:
     height, width = image.shape[:2]
     if width != 2 * height:
         raise BadInput(f"{path}: expected a dual-fisheye frame of width 2 x height, got {width}x{height}")
-    halves = {"left": cv2.rotate(image[:, :height], cv2.ROTATE_90_CLOCKWISE),
-              "right": cv2.rotate(image[:, height:], cv2.ROTATE_90_COUNTERCLOCKWISE)}
-    return {channel: halves[side] for channel, side in HALVES.items()}
+    return upright_halves(image)
 
 
 def read_points(path: Path) -> np.ndarray:
@@ -227,7 +224,7 @@ def convert_scene(root: Path, out: Path, plan: ScenePlan, options: Options) -> S
                                             sensor_token=lidar_sensor["token"], camera_intrinsic=[],
                                             **pose_record(np.eye(4))))
     scene_token = token("scene", DATASET, plan.name)
-    chains: dict[str, list] = {LIDAR: [], **{ch: [] for ch in HALVES}}
+    chains: dict[str, list] = {LIDAR: [], **{ch: [] for ch in CHANNEL_OF_HALF.values()}}
     samples = []
     calibration = options.calibration
     windows: dict[str, tuple | None] = {}

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from calibkit.dur360bev_rig import upright_halves
 from calibkit.errors import CalibrationError
 from calibkit.fit.pose import pose_from_rays, refine_pose
 
@@ -22,8 +23,8 @@ def split_dual(image: np.ndarray) -> dict[str, np.ndarray]:
     height, width = image.shape[:2]
     if width != 2 * height:
         raise CalibrationError(f"dual-fisheye frames must be twice as wide as high, got {width}x{height}")
-    return {"front": np.ascontiguousarray(np.rot90(image[:, height:], 1)),
-            "rear": np.ascontiguousarray(np.rot90(image[:, :height], -1))}
+    halves = upright_halves(image)
+    return {"front": halves["CAM_FRONT"], "rear": halves["CAM_BACK"]}
 
 
 def stored_from_upright(pixels: np.ndarray, height: int, lens: str) -> np.ndarray:
