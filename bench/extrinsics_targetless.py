@@ -5,7 +5,9 @@
 Without ``--replica`` a half-scale 20-frame replica is simulated into a temporary folder first (not timed).  Each
 start turns both fisheyes (image_02, image_03) by exactly 2 deg about a random axis and shifts them by exactly
 10 cm; the rig is refined together and the errors against the replica's calibration are printed next to the start
-error, with the wall and CPU time of the whole rig fit (both cameras, reading the files included).  ``--mi N``
+error, with the reported std, the largest per-axis |error| / std (``z max``: rotation about the camera axes and
+translation, so an honest std keeps it within ~3) and the wall and CPU time of the whole rig fit (both cameras,
+reading the files and the jackknife for the std included).  ``--mi N``
 also runs the mutual-information objective from the first N starts.
 """
 from __future__ import annotations
@@ -19,7 +21,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "calibkit"))
-from test_calibkit_extrinsics_targetless import SEQUENCE, errors, perturbed, request_for, truth  # noqa: E402
+from test_calibkit_extrinsics_targetless import (SEQUENCE, error_vector, errors, perturbed,  # noqa: E402
+                                                 request_for, truth)
 
 from calibkit.extrinsics import targetless  # noqa: E402
 from converters.cli import main as convertkit  # noqa: E402
@@ -32,7 +35,7 @@ def run(replica: Path, starts: int, mi_starts: int) -> None:
     frames = len(list((replica / "data_3d_raw" / SEQUENCE / "velodyne_points" / "data").iterdir()))
     print(f"replica {replica} ({frames} frames); target <= 0.3 deg, <= 3 cm, <= 60 s")
     print(f"{'objective':9} {'start':>5} {'camera':8} {'start deg':>9} {'start cm':>8} {'deg':>6} {'cm':>6} "
-          f"{'std deg':>7} {'std cm':>6} {'time s':>6} {'cpu s':>6}  notes")
+          f"{'std deg':>7} {'std cm':>6} {'z max':>5} {'time s':>6} {'cpu s':>6}  notes")
     for objective, count in (("edges", starts), ("mi", mi_starts)):
         for seed in range(count):
             rng = np.random.default_rng(100 + seed)
@@ -43,9 +46,12 @@ def run(replica: Path, starts: int, mi_starts: int) -> None:
             for name, result, reference, start in zip(CAMERAS, results, references, initial):
                 start_deg, start_m = errors(start, reference)
                 deg, metres = errors(result.camera_from_lidar, reference)
+                std = np.r_[result.rotation_std_deg, result.translation_std_m]
+                z_max = np.max(np.abs(error_vector(result.camera_from_lidar, reference)) / std)
                 print(f"{objective:9} {seed:5d} {name:8} {start_deg:9.2f} {100 * start_m:8.1f} {deg:6.3f} "
                       f"{100 * metres:6.2f} {result.rotation_std_deg.max():7.3f} "
-                      f"{100 * result.translation_std_m.max():6.2f} {elapsed:6.1f} {cpu:6.1f}  {'; '.join(result.notes)}")
+                      f"{100 * result.translation_std_m.max():6.2f} {z_max:5.1f} {elapsed:6.1f} {cpu:6.1f}  "
+                      f"{'; '.join(result.notes)}")
 
 
 def main() -> None:

@@ -3,7 +3,8 @@
 Writes ``OUT/extrinsics.json`` (per camera the 4x4 matrix, translation + quaternion w, x, y, z, standard
 deviations and per-frame consistency), ``OUT/report.html`` and overlay PNGs (LiDAR points coloured by range on
 the image).  ``--init x,y,z,roll,pitch,yaw`` is the camera's pose in the LiDAR frame (``T_lidar<-camera``, metres
-and degrees, ``R = Rz(yaw) Ry(pitch) Rx(roll)``; camera axes x right, y down, z forward), one per camera.
+and degrees, ``R = Rz(yaw) Ry(pitch) Rx(roll)``; camera axes x right, y down, z forward), one per camera.  Scans and
+images pair by file stem, or with ``--timestamps`` by each folder's ``timestamps.txt`` (``--max-offset-ms``).
 """
 from __future__ import annotations
 
@@ -21,6 +22,7 @@ from calibkit.extrinsics.overlay import draw_overlay
 from calibkit.extrinsics.problem import CONVENTION, CameraInput, ExtrinsicRequest
 from calibkit.extrinsics.report import write_report
 from calibkit.extrinsics.rigid import matrix, to_record
+from calibkit.extrinsics.time_pairing import pair_by_time
 from calibkit.io import load_camera
 
 METHODS = {"correspondences": "calibkit.extrinsics.correspondences", "board": "calibkit.extrinsics.board",
@@ -68,14 +70,18 @@ def _image_sets(args, count: int) -> list[list[str]]:
 def _request(args) -> ExtrinsicRequest:
     cameras = _cameras(args)
     image_sets = _image_sets(args, len(cameras))
-    frames = ()
+    frames, notes = (), []
     if args.lidar or image_sets:
         if not (args.lidar and image_sets):
-            raise UserError("--lidar and --images: give both scans and images (they pair by file name)")
-        frames = tuple(pair_frames(args.lidar, image_sets))
-    return ExtrinsicRequest(cameras, frames, tuple(args.pairs or ()),
+            raise UserError("--lidar and --images: give both scans and images (they pair by file name or, with "
+                            "--timestamps, by time)")
+        if args.timestamps:
+            frames, notes = pair_by_time(args.lidar, image_sets, args.max_offset_ms / 1e3)
+        else:
+            frames = pair_frames(args.lidar, image_sets)
+    return ExtrinsicRequest(cameras, tuple(frames), tuple(args.pairs or ()),
                             parse_pattern(args.pattern) if args.pattern else None, args.square,
-                            objective=args.objective)
+                            objective=args.objective, notes=tuple(notes))
 
 
 def _write_overlays(out: Path, request: ExtrinsicRequest, results) -> list[str]:
@@ -111,7 +117,7 @@ def _document(args, request, results) -> dict:
     document = {"method": args.method, "convention": CONVENTION, "frames": len(request.frames), "cameras": cameras}
     if len(cameras) == 1:  # a single camera's transform also at the top level
         document.update({key: cameras[0][key] for key in ("camera_from_lidar", "lidar_from_camera")})
-    document["notes"] = [f"{c['name']}: {note}" for c in cameras for note in c["notes"]]
+    document["notes"] = list(request.notes) + [f"{c['name']}: {note}" for c in cameras for note in c["notes"]]
     return document
 
 
@@ -143,6 +149,11 @@ def add_commands(commands) -> None:
     sub.add_argument("--lidar", nargs="+", metavar="SCANS", help="scan files or folders (.bin, .npy, .pcd, .ply)")
     sub.add_argument("--images", nargs="+", metavar="IMAGES",
                      help="image files or folders paired with the scans by file name (a rig: one folder per camera)")
+    sub.add_argument("--timestamps", action="store_true",
+                     help="pair scans and images by the timestamps.txt of each folder (KITTI-360, Dur360BEV layout) "
+                          "instead of by file name")
+    sub.add_argument("--max-offset-ms", type=float, default=50.0,
+                     help="--timestamps: largest scan-image time offset that pairs (default 50 ms)")
     sub.add_argument("--pairs", nargs="+", metavar="PAIRS.json",
                      help='correspondences, one file per camera: {"pairs": [{"pixel": [u, v], "lidar": [x, y, z]}]}')
     sub.add_argument("--init", action="append", metavar="x,y,z,roll,pitch,yaw",

@@ -77,7 +77,8 @@ def fit_correspondences(bearings: np.ndarray, points: np.ndarray, initial: np.nd
     angle = np.degrees(np.arctan2(np.linalg.norm(np.cross(bearings, predicted), axis=1),
                                   np.sum(bearings * predicted, axis=1)))
     residual = _angular_residuals(result.x, bearings, points)
-    sigma2 = np.sum(residual ** 2) / max(residual.size - 6, 1)
+    # three cross-product components per pair but two constraints (the one along the bearing is ~0)
+    sigma2 = np.sum(residual ** 2) / max(2 * len(points) - 6, 1)
     covariance = np.linalg.pinv(result.jac.T @ result.jac) * sigma2
     std = np.sqrt(np.clip(np.diag(covariance), 0, None))
     return ExtrinsicFit(transform, float(np.sqrt(np.mean(angle ** 2))), np.degrees(std[:3]), std[3:], angle)

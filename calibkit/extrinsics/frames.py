@@ -3,7 +3,8 @@
 Scans: ``.bin`` little-endian float32 records (4 fields x, y, z, reflectance as KITTI-360/Fisheye3DOD; 5 fields
 for nuScenes ``.pcd.bin``), ``.npy`` arrays ``(N, >=3)`` (read without pickle), or ``.pcd``/``.ply`` through open3d.
 Points are in the LiDAR frame.  Frames pair a scan with an image of the same file stem (``0000000042.bin`` with
-``0000000042.png``), the way KITTI-360, Fisheye3DOD and the simulator number their files.
+``0000000042.png``), the way KITTI-360, Fisheye3DOD and the simulator number their files (``time_pairing`` pairs
+them by timestamp instead).
 """
 from __future__ import annotations
 
@@ -41,7 +42,8 @@ def frame_stem(path: Path) -> str:
     return path.stem
 
 
-def _expand(paths, suffixes, what: str) -> list[Path]:
+def expand(paths, suffixes, what: str) -> list[Path]:
+    """Files named by ``paths``: files as given, folders by their files with one of ``suffixes``, sorted."""
     files = []
     for path in map(Path, paths):
         if path.is_dir():
@@ -61,8 +63,8 @@ def pair_frames(scans, image_sets) -> list[Frame]:
 
     A scan without an image of the same stem in every camera (or an image without its scan) is an error naming
     the file: pairing by position would silently mix up frames."""
-    scan_files = {frame_stem(p): p for p in _expand(scans, SCAN_SUFFIXES, "scan")}
-    cameras = [{frame_stem(p): p for p in _expand(images, IMAGE_SUFFIXES, "image")} for images in image_sets]
+    scan_files = {frame_stem(p): p for p in expand(scans, SCAN_SUFFIXES, "scan")}
+    cameras = [{frame_stem(p): p for p in expand(images, IMAGE_SUFFIXES, "image")} for images in image_sets]
     for index, images in enumerate(cameras):
         for stem in sorted(set(scan_files) - set(images)):
             raise UserError(f"{scan_files[stem]}: no image of camera {index + 1} pairs with this scan "

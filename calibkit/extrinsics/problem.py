@@ -30,6 +30,7 @@ class ExtrinsicRequest:
     pattern: tuple[int, int] | None = None   # board inner corners (cols, rows), OpenCV's convention
     square: float | None = None              # board square size, metres
     objective: str = "edges"                 # targetless: "edges" (distance transform) or "mi"
+    notes: tuple[str, ...] = ()              # about the inputs (e.g. frames left unpaired), for the report
 
 
 @dataclass

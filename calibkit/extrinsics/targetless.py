@@ -9,9 +9,15 @@ with its own 6-DoF to the LiDAR (the reference); their residuals share no parame
 least-squares problem.  ``objective="mi"`` maximises the mutual information of LiDAR reflectance and image grey
 level instead (``mutual_information.refine``); the edge residual then gives only the uncertainty.
 
-Every fit reports standard deviations (the larger of the scaled Jacobian estimate and the spread of single-frame
-solutions over sqrt(frames)) and per frame the mean edge distance (px) at the start and at the solution and that
-frame's own solution's offset; a scene without structure is an error, a weakly constrained one a note.
+Standard deviations: edge residuals are correlated along each edge, across consecutive frames (which see the same
+objects) and within a region of the image (the same objects, the same part of the lens model), so the Jacobian
+estimate, which treats them as independent, is several times too small.  The covariance is instead the sum of two
+delete-a-group jackknives, leaving out in turn a block of consecutive frames and a region of the image (azimuth
+sector x inner/outer ring about the image centre), each refit warm-started from the solution; the sum is the
+two-way clustered variance of Cameron, Gelbach and Miller (2011) without its (subtracted) intersection term, so
+on the safe side.  The scaled Jacobian estimate is a floor.  Per frame the report gives the mean edge distance
+(px) at the start and at the solution and that frame's own solution's offset (the consistency figure); a scene
+without structure is an error, a weakly constrained one a note.
 """
 from __future__ import annotations
 
@@ -39,6 +45,9 @@ MIN_POINTS_PER_FRAME = 100     # LiDAR edge points in view per frame (on average
 MAX_MOVE_DEG, MAX_MOVE_M = 3.0, 0.25   # a solution this far from --init left the start's basin
 MATCH_PX = 4.0                 # an edge point within this distance (px at 1400 px width) of an image edge matches
 MIN_MATCHED = 0.25             # fraction of the points that must match at the solution
+JACKKNIFE_ITERATIONS = 6       # function evaluations of each warm-started jackknife refit
+FRAME_BLOCKS = 10              # blocks of consecutive frames left out in turn
+SECTORS = 8                    # azimuth sectors about the image centre (each split at the median radius) left out
 REPORT_CAP_PX = 32.0           # distance cap (px at 1400 px width) of the reported per-frame edge distances
 WEAK_ROTATION_DEG, WEAK_TRANSLATION_M = 0.3, 0.03
 OBJECTIVES = ("edges", "mi")
@@ -175,6 +184,35 @@ def _single_frames(camera, vector, maps, cap):
     return np.array(rows).reshape(-1, 6)
 
 
+def frame_blocks(camera: CameraData) -> np.ndarray:
+    """``(M,)`` label of each edge point: its block of consecutive frames (``FRAME_BLOCKS`` at most)."""
+    frames = len(camera.names)
+    sizes = [len(block) for block in np.array_split(np.arange(frames), min(frames, FRAME_BLOCKS))]
+    return np.repeat(np.arange(len(sizes)), sizes)[camera.frame]
+
+
+def image_regions(camera: CameraData) -> np.ndarray:
+    """``(M,)`` label of each edge point: its image region at the start (``SECTORS`` azimuth sectors about the image
+    centre, each split into inner and outer at the points' median radius)."""
+    _, height, width = camera.distance.shape
+    offset = project(camera.model, camera.initial, camera.points) - [(width - 1) / 2, (height - 1) / 2]
+    sector = np.floor((np.arctan2(offset[:, 1], offset[:, 0]) + np.pi) / (2 * np.pi) * SECTORS).astype(int)
+    radius = np.hypot(offset[:, 0], offset[:, 1])
+    return 2 * np.minimum(sector, SECTORS - 1) + (radius > np.median(radius))
+
+
+def jackknife(camera: CameraData, vector: np.ndarray, maps: np.ndarray, cap: float, groups: np.ndarray) -> np.ndarray:
+    """(6, 6) delete-a-group jackknife covariance of the increment ``vector`` (6,) over the labels ``groups``
+    (M,): ``(G - 1) / G * sum_g (v_g - mean)(v_g - mean)^T`` with ``v_g`` refitted without group g."""
+    labels = np.unique(groups)
+    if len(labels) < 2:
+        return np.zeros((6, 6))
+    rows = np.array([_fit(camera, vector, maps, cap, np.nonzero(groups != g)[0], JACKKNIFE_ITERATIONS)
+                     for g in labels])
+    centred = rows - rows.mean(axis=0)
+    return (len(labels) - 1) / len(labels) * centred.T @ centred
+
+
 def refine(cameras: list[CameraData], names, objective: str = "edges", appearances=None) -> list[ExtrinsicResult]:
     """Refinement of every camera of a rig from its ``initial`` on the same frames (each its own 6-DoF to the
     LiDAR, the rig's reference); one result per camera (``names`` label the errors).  ``objective="mi"`` needs one
@@ -197,11 +235,14 @@ def refine(cameras: list[CameraData], names, objective: str = "edges", appearanc
         if covariance is None:
             raise UserError(f"targetless: camera {names[c]}: the edges leave a direction of the pose undetermined "
                             f"(no curvature of the edge residual; the scene lacks structure across the view)")
-        results.append(_result(camera, vector, covariance, scale, _single_frames(camera, vector, maps, cap * scale)))
+        clustered = sum(jackknife(camera, vector, maps, cap * scale, groups)
+                        for groups in (frame_blocks(camera), image_regions(camera)))
+        std = np.sqrt(np.maximum(np.diag(clustered), np.diag(covariance)))
+        results.append(_result(camera, vector, std, scale, _single_frames(camera, vector, maps, cap * scale)))
     return results
 
 
-def _result(camera, vector, covariance, scale, offsets) -> ExtrinsicResult:
+def _result(camera, vector, std, scale, offsets) -> ExtrinsicResult:
     transform = apply(vector, camera.initial)
     cap = REPORT_CAP_PX * scale
     raw_map = distance_maps(camera, cap, 0.0)
@@ -209,7 +250,6 @@ def _result(camera, vector, covariance, scale, offsets) -> ExtrinsicResult:
     final = edge_distances(camera, raw_map, transform, cap)
     frames = len(camera.names)
     spread = np.sqrt(np.nanmean(offsets ** 2, axis=0) / frames)  # (6,) of the mean over frames
-    std = np.maximum(np.sqrt(np.clip(np.diag(covariance), 0, None)), spread)
     rotation_std, translation_std = np.degrees(std[:3]), std[3:]
     rotation_off = np.degrees(np.linalg.norm(offsets[:, :3], axis=1))
     translation_off = np.linalg.norm(offsets[:, 3:], axis=1)

@@ -8,6 +8,7 @@ import shutil
 import cv2
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 import calibkit
 from calibkit.cli import main
@@ -89,11 +90,16 @@ def test_rig_of_two_cameras_in_one_fit(tmp_path, capsys):
     assert len(document["cameras"]) == 2
     for fitted, expected, pose in zip(document["cameras"], truth["cameras"], RIG_POSES):
         np.testing.assert_allclose(expected["camera_from_lidar"], parse_init(pose), atol=1e-9)
-        rotation_error, translation_error = _errors(np.array(fitted["camera_from_lidar"]["matrix"]),
-                                                    np.array(expected["camera_from_lidar"]))
-        # each camera sees ~11 of the 16 boards whole; at that count the error is ~0.1 deg, within ~3 reported std
+        fitted_matrix, expected_matrix = (np.array(fitted["camera_from_lidar"]["matrix"]),
+                                          np.array(expected["camera_from_lidar"]))
+        rotation_error, translation_error = _errors(fitted_matrix, expected_matrix)
+        # each camera sees ~11 of the 16 boards whole; with this seed's draw the error is ~0.1 deg in both (seeds 4
+        # and 5 give 0.02-0.05 deg, 48 poses 0.03 deg: noise of the few boards, not a bias), within 3 reported std
+        # in every axis
         assert rotation_error <= 0.15 and translation_error <= 0.01
-        assert rotation_error <= 3 * np.linalg.norm(fitted["rotation_std_deg"])
+        error = np.r_[Rotation.from_matrix(fitted_matrix[:3, :3] @ expected_matrix[:3, :3].T).as_rotvec(degrees=True),
+                      fitted_matrix[:3, 3] - expected_matrix[:3, 3]]
+        assert np.all(np.abs(error) <= 3 * np.r_[fitted["rotation_std_deg"], fitted["translation_std_m"]]), error
 
 
 def _subset(single, folder, frames):

@@ -1,4 +1,5 @@
-"""fit-extrinsics plumbing: --init, scan/image pairing, scan checks, overlays and report.html."""
+"""fit-extrinsics plumbing: --init, scan/image pairing (by stem and by timestamp), scan checks, overlays and
+report.html."""
 from __future__ import annotations
 
 import json
@@ -14,6 +15,8 @@ from calibkit.extrinsics.commands import parse_init
 from calibkit.extrinsics.frames import pair_frames, read_scan
 from calibkit.extrinsics.overlay import project_points
 from calibkit.extrinsics.rigid import rotation_angle_deg
+from calibkit.extrinsics.time_pairing import pair_by_time
+from converters.synth.kitti360 import timestamp_text
 from test_calibkit_extrinsics_correspondences import observed_pairs
 
 
@@ -88,4 +91,70 @@ def test_rig_needs_one_image_folder_per_camera(tmp_path, capsys):
     assert main(["fit-extrinsics", "--camera", str(camera_file), str(camera_file), "--lidar", str(tmp_path),
                  "--images", str(tmp_path), "--out", str(tmp_path / "out")]) == 2
     assert "one image folder per camera" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def _stamped_folder(root, sensor, data, names, stamps_ns, write):
+    """KITTI-360 layout: ``root/sensor/data/<files>`` and ``root/sensor/timestamps.txt`` (None: an empty line)."""
+    folder = root / sensor / data
+    folder.mkdir(parents=True)
+    for name in names:
+        write(folder / name)
+    (root / sensor / "timestamps.txt").write_text(
+        "".join(("" if stamp is None else timestamp_text(stamp)) + "\n" for stamp in stamps_ns))
+    return folder
+
+
+def _stamped_frames(tmp_path, image_offsets_ms, image_dropped=None):
+    """Four scans 100 ms apart and four images of other file names at the given offsets (ms) from them."""
+    base = 1_369_731_962_826_409_000
+    scans = _stamped_folder(tmp_path, "velodyne_points", "data", [f"{i:010d}.bin" for i in range(4)],
+                            [base + i * 100_000_000 for i in range(4)],
+                            lambda path: _write_scan(path, np.ones((3, 3))))
+    stamps = [base + i * 100_000_000 + int(offset * 1e6) for i, offset in enumerate(image_offsets_ms)]
+    if image_dropped is not None:
+        stamps[image_dropped] = None
+    images = _stamped_folder(tmp_path, "image_02", "data_rgb", [f"img_{i + 7:02d}.png" for i in range(4)], stamps,
+                             lambda path: cv2.imwrite(str(path), np.zeros((4, 4, 3), np.uint8)))
+    return scans, images
+
+
+def test_pairing_by_timestamp(tmp_path):
+    # images 48 ms after their scans (KITTI-360's trigger offset); the third image's stamp is missing, so its scan
+    # stays unpaired: its nearest image is then the fourth, 52 ms away, beyond the 50 ms default
+    scans, images = _stamped_frames(tmp_path, [48, 47, 48, 49], image_dropped=2)
+    frames, notes = pair_by_time([scans], [[images]], 0.05)
+    assert [(f.name, f.images[0].name) for f in frames] == [("0000000000", "img_07.png"), ("0000000001", "img_08.png"),
+                                                              ("0000000003", "img_10.png")]
+    assert len(notes) == 2 and "1 scan(s) pair with no image" in notes[1] and "0000000002.bin" in notes[1]
+    assert "1 image(s) of camera 1 pair with no scan" in notes[0] and "img_09.png" in notes[0]
+    with pytest.raises(UserError, match="no scan pairs with an image of camera 1 by timestamp within 20 ms "
+                                        r"\(nearest: 47 ms\)"):
+        pair_by_time([scans], [[images]], 0.02)
+
+
+def test_an_image_pairs_with_one_scan_only(tmp_path):
+    # every image stamp lies 60 ms after a scan, so each image is nearest to two scans (40 and 60 ms away)
+    scans, images = _stamped_frames(tmp_path, [60, 60, 60, 60])
+    frames, notes = pair_by_time([scans], [[images]], 0.05)
+    assert [(f.name, f.images[0].name) for f in frames] == [("0000000001", "img_07.png"), ("0000000002", "img_08.png"),
+                                                              ("0000000003", "img_09.png")]
+    assert "0000000000.bin" in notes[-1]
+
+
+def test_timestamps_that_do_not_pair_exit_2(tmp_path, capsys):
+    camera_file = tmp_path / "camera.json"
+    calibkit.save_camera(calibkit.OCam.equidistant(64, 64, 180.0, order=4), camera_file)
+    scans, images = _stamped_frames(tmp_path, [48, 48, 48, 48])
+    (tmp_path / "velodyne_points" / "timestamps.txt").write_text(
+        "".join((tmp_path / "velodyne_points" / "timestamps.txt").read_text().splitlines(True)[:3]))
+    command = ["fit-extrinsics", "--camera", str(camera_file), "--method", "targetless", "--init=0,0,0,0,0,0",
+               "--lidar", str(scans), "--images", str(images), "--timestamps", "--out", str(tmp_path / "out")]
+    assert main(command) == 2
+    error = capsys.readouterr().err
+    assert "velodyne_points/timestamps.txt: 3 timestamps for 4 scan files in" in error and error.count("\n") == 1
+    (tmp_path / "velodyne_points" / "timestamps.txt").unlink()
+    assert main(command) == 2
+    error = capsys.readouterr().err
+    assert "data: no timestamps.txt in this folder or beside it" in error and error.count("\n") == 1
     assert not (tmp_path / "out").exists()

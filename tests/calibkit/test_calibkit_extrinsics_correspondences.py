@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 import calibkit
 import calibkit.extrinsics.rigid
@@ -47,6 +48,24 @@ def test_twenty_noisy_pairs_without_a_guess(camera_name):
     assert rotation_angle_deg(fit.camera_from_lidar, truth) <= 0.1
     assert np.linalg.norm(fit.camera_from_lidar[:3, 3] - truth[:3, 3]) <= 0.01
     assert np.all(fit.rotation_std_deg < 0.1) and np.all(fit.translation_std_m < 0.01)
+
+
+def test_reported_std_matches_the_scatter_of_repeated_fits():
+    """Over 100 draws of 20 pairs with 1 px noise, error / reported std has about unit RMS per axis (0.5-1.15) and
+    |error| > 3 std stays rare: the std is neither optimistic nor inflated."""
+    camera = calibkit.default_rig()["image_02"].camera
+    truth = kitti360_camera_from_velodyne("image_02")
+    rng = np.random.default_rng(8)
+    scores = []
+    for _ in range(100):
+        points, pixels = observed_pairs(camera, truth, 20, 1.0, rng)
+        fit = fit_correspondences(camera.unproject(pixels)[0], points)
+        turn = Rotation.from_matrix(fit.camera_from_lidar[:3, :3] @ truth[:3, :3].T).as_rotvec(degrees=True)
+        error = np.r_[turn, fit.camera_from_lidar[:3, 3] - truth[:3, 3]]
+        scores.append(error / np.r_[fit.rotation_std_deg, fit.translation_std_m])
+    rms = np.sqrt(np.mean(np.square(scores), axis=0))
+    assert np.all((rms > 0.5) & (rms < 1.15)), rms   # counting 3 residuals per pair instead of 2 gave up to 1.22
+    assert np.mean(np.abs(scores) > 3) < 0.02
 
 
 def test_linear_start_is_exact_on_noise_free_pairs():

@@ -6,6 +6,7 @@ against the 0.3 deg / 3 cm target).
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 
@@ -24,6 +25,7 @@ from calibkit.extrinsics.mutual_information import mutual_information
 from calibkit.extrinsics.problem import CameraInput, ExtrinsicRequest
 from calibkit.extrinsics.rigid import rotation_angle_deg
 from calibkit.extrinsics.targetless import project
+from calibkit.extrinsics.time_pairing import pair_by_time
 from calibkit.io import load_camera
 from calibkit.io.kitti360_calib import read_transforms
 from converters.cli import main as convertkit
@@ -74,6 +76,22 @@ def errors(estimate, reference):
     return rotation_angle_deg(estimate, reference), float(np.linalg.norm(estimate[:3, 3] - reference[:3, 3]))
 
 
+def error_vector(estimate, reference):
+    """(6,) rotation error about the camera axes (deg) and translation error (m), as the std are reported."""
+    turn = Rotation.from_matrix(estimate[:3, :3] @ reference[:3, :3].T).as_rotvec(degrees=True)
+    return np.r_[turn, estimate[:3, 3] - reference[:3, 3]]
+
+
+def test_replica_frames_pair_by_timestamp_as_by_stem(replica):
+    """The replica's timestamps.txt (cameras triggered 48 ms after the scan) give the frames its file names give."""
+    scans, images_02 = folders(replica, "image_02")
+    _, images_03 = folders(replica, "image_03")
+    frames, notes = pair_by_time([scans], [[images_02], [images_03]], 0.05)
+    assert frames == pair_frames([scans], [[images_02], [images_03]]) and len(frames) == FRAMES and not notes
+    with pytest.raises(UserError, match="no scan pairs with an image of camera 1 by timestamp within 40 ms"):
+        pair_by_time([scans], [[images_02], [images_03]], 0.04)
+
+
 def test_depth_edges_sit_on_the_silhouette_of_a_box():
     azimuth = np.radians(np.arange(-30, 30, 0.4))
     box = np.abs(azimuth) < np.radians(10.1)
@@ -105,6 +123,23 @@ def test_rig_converges_from_two_degrees_and_ten_centimetres(replica):
         for frame in result.per_frame:   # every frame agrees better with the solution than with the start
             assert frame["edge_distance_px"] < frame["start_edge_distance_px"]
             assert frame["single_frame_rotation_deg"] < 1.0
+
+
+def test_reported_std_covers_the_actual_error(replica):
+    """The std against the simulator's truth over starts and frame subsets: every axis within 3 std, and the std
+    not inflated (on average under 10 times the error).  The Jacobian estimate alone is 3-4 times too small."""
+    ratios = []
+    for seed, (name, subset) in enumerate((("image_02", slice(0, 6)), ("image_03", slice(2, 8)),
+                                           ("image_02", slice(None)))):
+        reference = truth(replica, name)
+        request = request_for(replica, (name,), (perturbed(reference, np.random.default_rng(40 + seed)),))
+        result, = targetless.solve(dataclasses.replace(request, frames=request.frames[subset]))
+        error = error_vector(result.camera_from_lidar, reference)
+        std = np.r_[result.rotation_std_deg, result.translation_std_m]
+        assert np.all(np.abs(error) <= 3 * std), (name, error, std)
+        ratios += [np.linalg.norm(std[:3]) / np.linalg.norm(error[:3]),
+                   np.linalg.norm(std[3:]) / np.linalg.norm(error[3:])]
+    assert np.mean(ratios) < 10, ratios
 
 
 def test_mutual_information_objective_raises_the_mi_and_flags_what_it_misses(replica):
