@@ -2,24 +2,32 @@
 
 For each dataset a replica is simulated once (``--frames`` frames at ``--scale``); the floor is measured in the same
 run as reading every source scan and writing it back to a scratch folder. Printed per converter: frames/s with 1 and
-2 workers, time / floor time (target <= 2) and the 2-worker speed-up (target near 2; the work unit is a scene, so
+2 workers, time / floor time (target <= 2), the 2-worker speed-up (target near 2; the work unit is a scene, so
 the speed-up is bounded by the number and balance of scenes, and by the machine's own 2-process scaling, measured
-first). KITTI-360 images are linked, Fisheye3DOD's linked, Dur360BEV's hemispheres written.
+first) and the CPU seconds of each run (this process and its workers: equal CPU means no parallel overhead, whatever
+the machine's load). KITTI-360 images are linked, Fisheye3DOD's linked; Dur360BEV's hemispheres must be decoded from
+the dual-fisheye frame and encoded, so its line adds a second floor that also does that (read and decode every frame
+PNG, encode and write its two hemisphere PNGs) and the time against it.
 Run: ``.venv/bin/python bench/convert.py [--frames 24] [--scale 0.5]``.
 """
 from __future__ import annotations
 
 import argparse
+import resource
 import shutil
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+import cv2
+
+from calibkit.dur360bev_rig import upright_halves
 from converters.cli import main as convertkit
 
 SCANS = {"kitti360": "data_3d_raw/*/velodyne_points/data/*.bin", "fisheye3dod": "*/*/lidar/*.bin",
          "dur360bev": "ouster_points/data/*.bin"}
+DERIVED_IMAGES = {"dur360bev": "image/data/*.png"}    # dual-fisheye frames whose hemispheres are written
 
 
 def spin(count: int) -> int:
@@ -51,10 +59,27 @@ def io_floor(replica: Path, pattern: str, scratch: Path) -> float:
     return time.perf_counter() - start
 
 
-def timed_conversion(dataset: str, replica: Path, out: Path, workers: int) -> float:
+def hemispheres_floor(replica: Path, pattern: str, scratch: Path) -> float:
+    """Seconds to read and decode every dual-fisheye frame and write its two hemispheres as PNG to ``scratch``."""
+    scratch.mkdir()
     start = time.perf_counter()
-    assert convertkit([dataset, str(replica), str(out), "--quiet", "--workers", str(workers)]) == 0
+    for index, path in enumerate(sorted(replica.glob(pattern))):
+        for channel, image in upright_halves(cv2.imread(str(path), cv2.IMREAD_COLOR)).items():
+            (scratch / f"{index}-{channel}.png").write_bytes(cv2.imencode(".png", image)[1].tobytes())
     return time.perf_counter() - start
+
+
+def cpu_seconds() -> float:
+    """User + system CPU seconds of this process and its finished children (the workers)."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+def timed_conversion(dataset: str, replica: Path, out: Path, workers: int) -> tuple[float, float]:
+    """(wall seconds, CPU seconds) of one conversion."""
+    start, cpu = time.perf_counter(), cpu_seconds()
+    assert convertkit([dataset, str(replica), str(out), "--quiet", "--workers", str(workers)]) == 0
+    return time.perf_counter() - start, cpu_seconds() - cpu
 
 
 def main() -> None:
@@ -74,12 +99,18 @@ def main() -> None:
             timed_conversion(dataset, replica, root / "warm", 1)   # warm the page cache and imports
             shutil.rmtree(root / "warm")
             floor = min(io_floor(replica, pattern, root / f"floor{k}") for k in range(3))
-            one = timed_conversion(dataset, replica, root / f"{dataset}-1", 1)
-            two = timed_conversion(dataset, replica, root / f"{dataset}-2", 2)
-            print(f"{dataset:12s} {frames} frames: 1 worker {frames / one:7.1f} frames/s "
-                  f"({one / floor:5.1f}x the I/O floor of {frames / floor:7.1f} frames/s), "
-                  f"2 workers {frames / two:7.1f} frames/s (speed-up {one / two:4.2f})")
-            for path in root.glob("floor*"):
+            (one, one_cpu), (two, two_cpu) = (timed_conversion(dataset, replica, root / f"{dataset}-{w}", w)
+                                              for w in (1, 2))
+            line = (f"{dataset:12s} {frames} frames: 1 worker {frames / one:7.1f} frames/s "
+                    f"({one / floor:5.1f}x the I/O floor of {frames / floor:7.1f} frames/s")
+            if dataset in DERIVED_IMAGES:
+                images = min(hemispheres_floor(replica, DERIVED_IMAGES[dataset], root / f"images{k}")
+                             for k in range(3))
+                with_images = floor + images
+                line += f"; {one / with_images:4.2f}x the floor with hemisphere PNGs of {frames / with_images:5.1f}"
+            print(f"{line}), 2 workers {frames / two:7.1f} frames/s (speed-up {one / two:4.2f}); "
+                  f"CPU {one_cpu:.2f} s / {two_cpu:.2f} s")
+            for path in [*root.glob("floor*"), *root.glob("images*")]:
                 shutil.rmtree(path)
 
 

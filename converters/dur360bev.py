@@ -22,18 +22,19 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from pyquaternion import Quaternion
+from scipy.spatial.transform import Rotation
 
 import calibkit
 from calibkit.dur360bev_fill import FORMAT as FILL_FORMAT
 from calibkit.dur360bev_rig import CHANNEL_OF_HALF, LENS_FOV_DEG, nominal_camera_from_lidar, upright_halves
 from calibkit.cli_support import UserError
-from converters.boxes import box_transform, count_points_in_boxes
-from converters.image_crop import crop_window, cropped_record, cut_window, write_png
+from converters.boxes import box_transforms, count_points_in_boxes
+from converters.image_crop import crop_window, cropped_record, cut_window
 from converters.kitti360_source import read_timestamps
-from converters.nuscenes_store import (attribute_rows, category_rows, link_chain, log_and_map, orthonormal,
-                                       pose_record, token)
-from converters.sensor_files import write_lidar
+from converters.nuscenes_store import (attribute_rows, category_rows, link_chain, log_and_map, pose_record,
+                                       pose_records, token)
+from converters.rotations import matrix_quaternions, yawed_quaternions
+from converters.sensor_files import LIDAR_RECORD, store_image, write_lidar
 from converters.work import BadInput, Options, SceneResult, ScenePlan, read_scan_records, read_text
 
 DATASET = "dur360bev"
@@ -42,6 +43,8 @@ CLASSES = ("car", "cyclist", "pedestrian")
 LABELS = {"Car": "car", "Bus": "car", "Truck": "car", "Pedestrian": "pedestrian", "Cyclist": "cyclist"}
 MODALITIES = ("image", "labels", "ouster_points", "oxts")
 OUSTER_FIELDS = 9           # x y z intensity t reflectivity ring ambient range(mm)
+OUSTER_RECORD = np.dtype([("xyzi", "V16"), ("t", "<f4"), ("reflectivity", "<f4"), ("ring", "<f4"),
+                          ("ambient", "<f4"), ("range", "<f4")])
 ENU_ORIGIN = (54.75635, -1.54795)   # centre of the dataset's OSM box (lat, lon in degrees)
 EARTH_RADIUS = 6378137.0
 SPLITS = {"train_indices": "dur360bev_train", "test_indices": "dur360bev_test"}
@@ -87,9 +90,10 @@ def load_index(root: Path) -> tuple[list[str], dict[str, list]]:
     return stems, stamps
 
 
-def plan_scenes(root: Path, subsample: int = 1, skip_bad: bool = False) -> list[ScenePlan]:
+def plan_scenes(root: Path, subsample: int, options: Options) -> list[ScenePlan]:
     """Scenes = maximal runs of consecutive indices of one split; training runs keep every ``subsample``-th frame.
-    Everything planning reads is dataset-level (one index, one split file), so ``skip_bad`` does not apply."""
+    Everything planning reads is dataset-level (one index, one split file), so ``--skip-bad`` does not apply. The
+    hemisphere camera models are built here, once, for the size of the first frame (workers inherit them)."""
     stems, _ = load_index(root)
     plans = []
     for key, split in SPLITS.items():
@@ -104,6 +108,10 @@ def plan_scenes(root: Path, subsample: int = 1, skip_bad: bool = False) -> list[
             frames = run[::subsample] if key == "train_indices" else run
             name = f"dur360bev-{split.split('_')[1]}-{stems[run[0]]}-{stems[run[-1]]}"
             plans.append(ScenePlan(name, split, "", tuple(stems[i] for i in frames)))
+    first = cv2.imread(str(root / "image" / "data" / f"{stems[0]}.png"), cv2.IMREAD_UNCHANGED) if stems else None
+    if first is not None:                   # an unreadable frame is reported when it is converted
+        for channel in CHANNEL_OF_HALF.values():
+            hemisphere_rig(options.calibration, channel, first.shape[0])
     return plans
 
 
@@ -155,8 +163,11 @@ def hemispheres(path: Path) -> dict[str, np.ndarray]:
 
 def read_points(path: Path) -> np.ndarray:
     """Ouster cloud -> (N, 5) x, y, z, intensity, ring of the points with a return (range > 0)."""
-    cloud = read_scan_records(path, OUSTER_FIELDS)
-    return cloud[cloud[:, 8] > 0][:, [0, 1, 2, 3, 6]]
+    cloud = read_scan_records(path, OUSTER_FIELDS).view(OUSTER_RECORD).reshape(-1)
+    kept = cloud[cloud["range"] > 0]
+    points = np.empty(len(kept), dtype=LIDAR_RECORD)
+    points["xyzi"], points["ring"] = kept["xyzi"], kept["ring"]
+    return points.view("<f4").reshape(-1, 5)
 
 
 def read_labels(path: Path) -> list[tuple[str, np.ndarray]]:
@@ -187,10 +198,8 @@ def read_oxts(path: Path) -> np.ndarray:
     except (ValueError, IndexError):
         raise BadInput(f"{path}:1: expected 6 numbers 'lat lon alt roll pitch yaw'") from None
     lat0, lon0 = ENU_ORIGIN
-    rotation = (Quaternion(axis=[0, 0, 1], angle=yaw) * Quaternion(axis=[0, 1, 0], angle=pitch) *
-                Quaternion(axis=[1, 0, 0], angle=roll)).rotation_matrix
     pose = np.eye(4)
-    pose[:3, :3] = rotation
+    pose[:3, :3] = Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_matrix()
     pose[:3, 3] = [EARTH_RADIUS * np.cos(np.radians(lat0)) * np.radians(lon - lon0),
                    EARTH_RADIUS * np.radians(lat - lat0), alt]
     return pose
@@ -209,92 +218,123 @@ def camera_record(camera, source: str, channel: str, pose: np.ndarray, window) -
                 camera_intrinsic=intrinsic, camera_model=model, **pose_record(pose))
 
 
+def frame_inputs(root: Path, stem: str, index: int, stamps: dict):
+    """The points ``(N, 5)``, labels, T_global<-lidar and upright hemisphere images of a frame; BadInput naming the
+    file when one is missing or bad."""
+    points = read_points(root / "ouster_points" / "data" / f"{stem}.bin")
+    labels = read_labels(root / "labels" / "data" / f"{stem}.txt")
+    world_from_lidar = read_oxts(root / "oxts" / "data" / f"{stem}.txt")
+    images = hemispheres(root / "image" / "data" / f"{stem}.png")
+    for modality in MODALITIES:
+        if stamps[modality][index] is None:
+            raise BadInput(f"{root / modality / 'timestamps.txt'}:{index + 1}: empty timestamp")
+    return points, labels, world_from_lidar, images
+
+
 def convert_scene(root: Path, out: Path, plan: ScenePlan, options: Options) -> SceneResult:
     stems, stamps = load_index(root)
     position = {stem: i for i, stem in enumerate(stems)}
-    result = SceneResult(tables={name: [] for name in ("sample", "sample_data", "ego_pose", "sample_annotation",
-                                                       "instance", "scene", "sensor", "calibrated_sensor")})
-    tables = result.tables
     first_day = datetime.datetime.fromtimestamp(stamps["ouster_points"][0] // 1_000_000, datetime.timezone.utc)
     log, map_record = log_and_map("dur360bev", "dur360bev", f"{first_day:%Y-%m-%d}", "durham")
-    tables.update(log=[log], map=[map_record], category=category_rows(CLASSES), attribute=attribute_rows(()))
     lidar_sensor = {"token": token("sensor", DATASET, LIDAR), "channel": LIDAR, "modality": "lidar"}
-    tables["sensor"].append(lidar_sensor)
-    tables["calibrated_sensor"].append(dict(token=token("calibrated_sensor", DATASET, LIDAR),
-                                            sensor_token=lidar_sensor["token"], camera_intrinsic=[],
-                                            **pose_record(np.eye(4))))
-    scene_token = token("scene", DATASET, plan.name)
-    chains: dict[str, list] = {LIDAR: [], **{ch: [] for ch in CHANNEL_OF_HALF.values()}}
-    samples = []
-    calibration = options.calibration
-    windows: dict[str, tuple | None] = {}
+    tables = {"log": [log], "map": [map_record], "category": category_rows(CLASSES), "attribute": attribute_rows(()),
+              "sensor": [lidar_sensor],
+              "calibrated_sensor": [dict(token=token("calibrated_sensor", DATASET, LIDAR),
+                                         sensor_token=lidar_sensor["token"], camera_intrinsic=[],
+                                         **pose_record(np.eye(4)))]}
+    result = SceneResult(tables=tables)
+    windows: dict[str, tuple | None] = {}      # channel -> --images crop window (None: the whole hemisphere)
+    frames, poses, annotations = [], [], []    # frames: (stem, channel -> stored image size)
     for stem in plan.frames:
-        index = position[stem]
         try:
-            points = read_points(root / "ouster_points" / "data" / f"{stem}.bin")
-            labels = read_labels(root / "labels" / "data" / f"{stem}.txt")
-            world_from_lidar = read_oxts(root / "oxts" / "data" / f"{stem}.txt")
-            images = hemispheres(root / "image" / "data" / f"{stem}.png")
-            for modality in MODALITIES:
-                if stamps[modality][index] is None:
-                    raise BadInput(f"{root / modality / 'timestamps.txt'}:{index + 1}: empty timestamp")
+            points, labels, world_from_lidar, images = frame_inputs(root, stem, position[stem], stamps)
         except BadInput as error:
             if not options.skip_bad:
                 raise
             result.skipped.append({"scene": plan.name, "frame": stem, "error": str(error)})
             continue
-        sample_token = token("sample", DATASET, stem)
-        stamp = stamps["ouster_points"][index]
-        samples.append({"token": sample_token, "timestamp": stamp, "scene_token": scene_token})
-        readings = [(LIDAR, f"samples/{LIDAR}/dur360bev__{LIDAR}__{stem}.pcd.bin", "pcd", 0, 0, stamp)]
-        write_lidar(points, out / readings[0][1])
+        write_lidar(points, out / filename(LIDAR, stem))
+        sizes = {}
         for channel, image in images.items():
-            camera, pose, source = hemisphere_rig(calibration, channel, image.shape[0])
+            camera, pose, source = hemisphere_rig(options.calibration, channel, image.shape[0])
             if channel not in windows:
                 windows[channel] = crop_window(camera, pose, options.crop, f"{options.calibration or 'ideal model'} "
                                                f"({channel})") if options.images == "crop" else None
                 tables["sensor"].append({"token": token("sensor", DATASET, channel), "channel": channel,
                                          "modality": "camera"})
                 tables["calibrated_sensor"].append(camera_record(camera, source, channel, pose, windows[channel]))
-            filename = f"samples/{channel}/dur360bev__{channel}__{stem}.png"
-            write_png(image if windows[channel] is None else
-                      cut_window(image, camera.size, windows[channel], f"{root / 'image' / 'data' / stem}.png"),
-                      out / filename)
-            width, height = windows[channel][2:] if windows[channel] else camera.size
-            readings.append((channel, filename, "png", width, height, stamps["image"][index]))
-        ego_pose = pose_record(world_from_lidar)
-        for channel, filename, fileformat, width, height, time_us in readings:
+            store_image(out / filename(channel, stem), options.images, pixels=image if windows[channel] is None else
+                        cut_window(image, camera.size, windows[channel], f"{root / 'image' / 'data' / stem}.png"))
+            sizes[channel] = windows[channel][2:] if windows[channel] else camera.size
+        boxes = np.array([box for _, box in labels]).reshape(-1, 7)
+        counts = count_points_in_boxes(points[:, :3], box_transforms(boxes))
+        annotations.append((stem, [name for name, _ in labels], boxes, counts.tolist()))
+        frames.append((stem, sizes))
+        poses.append(world_from_lidar)
+    scene_token = token("scene", DATASET, plan.name)
+    tables.update(frame_tables(scene_token, frames, poses, stamps, position))
+    tables.update(annotation_tables(annotations, poses))
+    if frames:
+        tables["scene"] = [{"token": scene_token, "name": plan.name, "log_token": log["token"],
+                            "nbr_samples": len(frames), "description": f"Dur360BEV frames {plan.frames[0]}-"
+                            f"{plan.frames[-1]} ({plan.split})", "first_sample_token": tables["sample"][0]["token"],
+                            "last_sample_token": tables["sample"][-1]["token"]}]
+    return result
+
+
+def filename(channel: str, stem: str) -> str:
+    """Store path of a sensor reading (``.pcd.bin`` for LIDAR_TOP, ``.png`` for the hemispheres)."""
+    return f"samples/{channel}/dur360bev__{channel}__{stem}.{'pcd.bin' if channel == LIDAR else 'png'}"
+
+
+def frame_tables(scene_token: str, frames: list[tuple], poses: list, stamps: dict, position: dict) -> dict:
+    """sample, sample_data and ego_pose rows of the converted ``frames`` ((stem, channel -> image size)), at
+    ``poses`` T_global<-lidar: the LiDAR's pose for every reading, the camera readings at the image timestamps."""
+    records = pose_records(np.array(poses).reshape(-1, 4, 4))
+    samples, ego_poses = [], []
+    chains: dict[str, list] = {LIDAR: [], **{ch: [] for ch in CHANNEL_OF_HALF.values()}}
+    for (stem, sizes), pose in zip(frames, records):
+        sample_token = token("sample", DATASET, stem)
+        index = position[stem]
+        stamp = stamps["ouster_points"][index]
+        samples.append({"token": sample_token, "timestamp": stamp, "scene_token": scene_token})
+        readings = [(LIDAR, "pcd", 0, 0, stamp)]
+        readings += [(ch, "png", *size, stamps["image"][index]) for ch, size in sizes.items()]
+        for channel, fileformat, width, height, time_us in readings:
             pose_token = token("ego_pose", DATASET, stem, channel)
-            tables["ego_pose"].append({"token": pose_token, "timestamp": time_us, **ego_pose})
+            ego_poses.append({"token": pose_token, "timestamp": time_us, **pose})
             chains[channel].append({
                 "token": token("sample_data", DATASET, stem, channel), "sample_token": sample_token,
                 "ego_pose_token": pose_token, "calibrated_sensor_token": token("calibrated_sensor", DATASET, channel),
-                "filename": filename, "fileformat": fileformat, "width": width, "height": height,
+                "filename": filename(channel, stem), "fileformat": fileformat, "width": width, "height": height,
                 "timestamp": time_us, "is_key_frame": True})
-        transforms = np.array([box_transform(box) for _, box in labels]).reshape(-1, 4, 4)
-        counts = count_points_in_boxes(points[:, :3], transforms)
-        rotation = Quaternion(matrix=orthonormal(world_from_lidar[:3, :3]))
-        for number, ((name, box), count) in enumerate(zip(labels, counts)):
-            instance_token = token("instance", DATASET, stem, number)
-            annotation_token = token("sample_annotation", DATASET, stem, number)
-            tables["sample_annotation"].append({
-                "token": annotation_token, "sample_token": sample_token, "instance_token": instance_token,
-                "attribute_tokens": [], "visibility_token": VISIBILITY_TOKEN,
-                "translation": [float(v) for v in world_from_lidar[:3, :3] @ box[:3] + world_from_lidar[:3, 3]],
-                "size": [float(box[4]), float(box[3]), float(box[5])],
-                "rotation": [float(v) for v in (rotation * Quaternion(axis=[0, 0, 1], angle=box[6])).elements],
-                "num_lidar_pts": int(count), "num_radar_pts": 0, "prev": "", "next": ""})
-            tables["instance"].append({"token": instance_token, "category_token": token("category", name),
-                                       "nbr_annotations": 1, "first_annotation_token": annotation_token,
-                                       "last_annotation_token": annotation_token})
     link_chain(samples)
-    tables["sample"] = samples
+    sample_data = []
     for rows in chains.values():
         link_chain(rows)
-        tables["sample_data"].extend(rows)
-    if samples:
-        tables["scene"].append({"token": scene_token, "name": plan.name, "log_token": log["token"],
-                                "nbr_samples": len(samples), "description": f"Dur360BEV frames {plan.frames[0]}-"
-                                f"{plan.frames[-1]} ({plan.split})", "first_sample_token": samples[0]["token"],
-                                "last_sample_token": samples[-1]["token"]})
-    return result
+        sample_data.extend(rows)
+    return {"sample": samples, "sample_data": sample_data, "ego_pose": ego_poses}
+
+
+def annotation_tables(frames: list, poses: list) -> dict:
+    """instance and sample_annotation rows: every box of a frame (stem, classes, boxes (L, 7) [x, y, z, l, w, h,
+    yaw] in the LiDAR frame, num_lidar_pts) is its own instance, stored in the global frame of the frame's pose."""
+    instances, annotations = [], []
+    pose_rotations = matrix_quaternions(np.array(poses).reshape(-1, 4, 4)[:, :3, :3])
+    for (stem, classes, boxes, counts), world_from_lidar, pose_rotation in zip(frames, poses, pose_rotations):
+        sample_token = token("sample", DATASET, stem)
+        centres = boxes[:, :3] @ world_from_lidar[:3, :3].T + world_from_lidar[:3, 3]
+        rotations = yawed_quaternions(pose_rotation, boxes[:, 6])
+        for number, (name, box, centre, rotation, count) in enumerate(zip(classes, boxes.tolist(), centres.tolist(),
+                                                                          rotations.tolist(), counts)):
+            instance_token = token("instance", DATASET, stem, number)
+            annotation_token = token("sample_annotation", DATASET, stem, number)
+            annotations.append({
+                "token": annotation_token, "sample_token": sample_token, "instance_token": instance_token,
+                "attribute_tokens": [], "visibility_token": VISIBILITY_TOKEN, "translation": centre,
+                "size": [box[4], box[3], box[5]], "rotation": rotation, "num_lidar_pts": count, "num_radar_pts": 0,
+                "prev": "", "next": ""})
+            instances.append({"token": instance_token, "category_token": token("category", name),
+                              "nbr_annotations": 1, "first_annotation_token": annotation_token,
+                              "last_annotation_token": annotation_token})
+    return {"instance": instances, "sample_annotation": annotations}

@@ -17,14 +17,14 @@ import re
 from pathlib import Path
 
 import numpy as np
-from pyquaternion import Quaternion
 
 import calibkit
-from converters.boxes import box_transform, count_points_in_boxes
-from converters.image_crop import crop_window, cropped_record, read_window, write_png
-from converters.nuscenes_store import (attribute_rows, category_rows, link_chain, log_and_map, orthonormal,
-                                       pose_record, token)
-from converters.sensor_files import place_image, write_lidar
+from converters.boxes import box_transforms, count_points_in_boxes
+from converters.image_crop import crop_window, cropped_record, read_window
+from converters.nuscenes_store import (attribute_rows, category_rows, link_chain, log_and_map, pose_record,
+                                       pose_records, token)
+from converters.rotations import matrix_quaternions, yawed_quaternions
+from converters.sensor_files import store_image, write_lidar
 from converters.work import BadInput, Options, SceneResult, ScenePlan, read_scan_records, read_text
 
 DATASET = "fisheye3dod"
@@ -92,7 +92,7 @@ def read_image_set(root: Path, split: str) -> list[dict]:
     return entries
 
 
-def plan_scenes(root: Path, subsample: int = 1, skip_bad: bool = False) -> list[ScenePlan]:
+def plan_scenes(root: Path, subsample: int, options: Options) -> list[ScenePlan]:
     """One scene per (CARLA scene, vehicle, split); training scenes keep every ``subsample``-th key frame. Planning
     reads only the split lists (dataset-level: ``skip_bad`` does not apply); a scene's bad metadata is found when
     it is converted."""
@@ -131,26 +131,73 @@ def camera_record(camera, lidar_from_camera: np.ndarray, channel: str, scene: st
     return sensor, calibrated
 
 
-def read_labels(path: Path) -> list[dict]:
+def read_labels(path: Path) -> tuple[list[dict], np.ndarray]:
+    """The label objects of a frame and their ``bounding_box`` values (L, 7); BadInput naming the file and the
+    first bad object when a box is not 7 finite numbers with positive sizes or a class or id is missing."""
     labels = read_json_list(path, "objects")
+    boxes = [label.get("bounding_box", []) if isinstance(label, dict) else [] for label in labels]
+    try:
+        values = np.array(boxes, dtype=np.float64) if labels else np.zeros((0, 7))
+    except (TypeError, ValueError, OverflowError):
+        values = np.zeros(0)
+    whole = values.shape == (len(labels), 7) and np.isfinite(values).all() and (values[:, 3:6] > 0).all()
+    checked = []
     for index, label in enumerate(labels):
-        box = np.asarray(label.get("bounding_box", []) if isinstance(label, dict) else [], dtype=object)
-        try:
-            box = box.astype(np.float64)
-        except (TypeError, ValueError):
-            box = np.zeros(0)
-        if box.shape != (7,) or not np.all(np.isfinite(box)):
-            raise BadInput(f"{path}: object {index}: field 'bounding_box': expected 7 finite numbers")
-        if not np.all(box[3:6] > 0):
-            raise BadInput(f"{path}: object {index}: field 'bounding_box': non-positive box size")
+        if not whole:
+            checked.append(label_box(path, index, boxes[index]))
         if label.get("class") not in CLASSES or not isinstance(label.get("id"), int):
             raise BadInput(f"{path}: object {index}: field 'class'/'id': expected one of {CLASSES} and an integer")
-    return labels
+    return labels, values if whole else np.array(checked)
+
+
+def label_box(path: Path, index: int, box) -> np.ndarray:
+    """``box`` as 7 floats; BadInput naming ``path`` and object ``index`` unless 7 finite numbers with positive
+    sizes."""
+    try:
+        values = np.asarray(box, dtype=object).astype(np.float64)
+    except (TypeError, ValueError, OverflowError):
+        values = np.zeros(0)
+    if values.shape != (7,) or not np.all(np.isfinite(values)):
+        raise BadInput(f"{path}: object {index}: field 'bounding_box': expected 7 finite numbers")
+    if not np.all(values[3:6] > 0):
+        raise BadInput(f"{path}: object {index}: field 'bounding_box': non-positive box size")
+    return values
 
 
 def read_points(path: Path) -> np.ndarray:
     """LiDAR scan ``(N, 4)`` float32 (x, y, z, intensity; LiDAR frame)."""
     return read_scan_records(path, 4)
+
+
+def frame_inputs(root: Path, folder: Path, frame_id: str, lidar_poses: dict, camera_poses: dict, camera,
+                 crop_size: tuple[int, int] | None, windows: dict):
+    """The scan ``(N, 4)``, labels, label boxes ``(L, 7)``, images (channel -> path) and ``--images crop`` pixels
+    (channel -> array; ``windows`` filled from the first frame) of a frame; BadInput naming the file when one is
+    missing or bad."""
+    frame = int(frame_id)
+    if frame not in lidar_poses:
+        raise BadInput(f"{folder / 'lidar' / 'sensor_metadata.txt'}: no pose of frame {frame}")
+    points = read_points(folder / "lidar" / f"{frame_id}.bin")
+    labels, boxes = read_labels(folder / "label_3d" / f"{frame_id}.json")
+    images, crops = {}, {}
+    for channel, name in CAMERAS.items():
+        images[channel] = folder / name / f"{frame_id}.png"
+        if not images[channel].is_file():
+            raise BadInput(f"{images[channel]}: missing image")
+        if frame not in camera_poses[channel]:
+            raise BadInput(f"{folder / name / 'sensor_metadata.txt'}: no pose of frame {frame} "
+                           "(an image without a pose)")
+        if crop_size:
+            if channel not in windows:
+                windows[channel] = crop_window(camera, lidar_from_camera(lidar_poses, camera_poses[channel], frame),
+                                               crop_size, f"{root / 'calib_results.txt'} ({channel})")
+            crops[channel] = read_window(images[channel], camera.size, windows[channel])
+    return points, labels, boxes, images, crops
+
+
+def lidar_from_camera(lidar_poses: dict, camera_poses: dict, frame: int) -> np.ndarray:
+    """T_lidar<-camera (4, 4) at ``frame`` from the two ``sensor_metadata.txt`` poses (OpenCV camera axes)."""
+    return np.linalg.inv(lidar_poses[frame]) @ camera_poses[frame] @ SENSOR_FROM_CAMERA
 
 
 def convert_scene(root: Path, out: Path, plan: ScenePlan, options: Options) -> SceneResult:
@@ -159,119 +206,121 @@ def convert_scene(root: Path, out: Path, plan: ScenePlan, options: Options) -> S
     camera = load_camera(root)
     lidar_poses = read_metadata(folder / "lidar" / "sensor_metadata.txt")
     camera_poses = {ch: read_metadata(folder / name / "sensor_metadata.txt") for ch, name in CAMERAS.items()}
-    result = SceneResult(tables={name: [] for name in ("sample", "sample_data", "ego_pose", "sample_annotation",
-                                                       "instance", "scene", "sensor", "calibrated_sensor")})
     lidar_sensor = {"token": token("sensor", DATASET, LIDAR), "channel": LIDAR, "modality": "lidar"}
     lidar_cs = dict(token=token("calibrated_sensor", DATASET, plan.name, LIDAR), sensor_token=lidar_sensor["token"],
                     camera_intrinsic=[], **pose_record(np.eye(4)))
-    result.tables["sensor"].append(lidar_sensor)
-    result.tables["calibrated_sensor"].append(lidar_cs)
     log, map_record = log_and_map(plan.source, vehicle, scene_name.rsplit("-", 1)[-1][:10].replace("_", "-"),
                                   scene_name.split("-")[1] if scene_name.count("-") >= 3 else "carla")
-    tables = result.tables
-    tables.update(log=[log], map=[map_record], category=category_rows(CLASSES), attribute=attribute_rows(ATTRIBUTES))
-    calibrated: dict[str, dict] = {}
+    tables = {"sensor": [lidar_sensor], "calibrated_sensor": [lidar_cs], "log": [log], "map": [map_record],
+              "category": category_rows(CLASSES), "attribute": attribute_rows(ATTRIBUTES)}
+    result = SceneResult(tables=tables)
+    rig: dict[str, np.ndarray] = {}     # channel -> T_lidar<-camera (4, 4) of the first converted frame
     windows: dict[str, tuple] = {}      # channel -> --images crop window (from the first frame with poses)
-    cropping = options.images == "crop"
-    scene_token = token("scene", DATASET, plan.name)
-    chains: dict[str, list] = {LIDAR: [], **{ch: [] for ch in CAMERAS}}
-    instances: dict[int, list] = {}
-    samples = []
+    crop_size = options.crop if options.images == "crop" else None
+    posed = [int(f) for f in plan.frames if int(f) in lidar_poses]
+    pose_rotations = dict(zip(posed, matrix_quaternions(np.array([lidar_poses[f][:3, :3] for f in posed]))))
+    frames, instances = [], {}
     for frame_id in plan.frames:
         frame = int(frame_id)
         try:
-            if frame not in lidar_poses:
-                raise BadInput(f"{folder / 'lidar' / 'sensor_metadata.txt'}: no pose of frame {frame}")
-            points = read_points(folder / "lidar" / f"{frame_id}.bin")
-            labels = read_labels(folder / "label_3d" / f"{frame_id}.json")
-            images, crops = {}, {}
-            for channel, name in CAMERAS.items():
-                images[channel] = folder / name / f"{frame_id}.png"
-                if not images[channel].is_file():
-                    raise BadInput(f"{images[channel]}: missing image")
-                if frame not in camera_poses[channel]:
-                    raise BadInput(f"{folder / name / 'sensor_metadata.txt'}: no pose of frame {frame} "
-                                   "(an image without a pose)")
-                if cropping:
-                    if channel not in windows:
-                        lidar_from_camera = np.linalg.inv(lidar_poses[frame]) @ camera_poses[channel][frame] @ \
-                            SENSOR_FROM_CAMERA
-                        windows[channel] = crop_window(camera, lidar_from_camera, options.crop,
-                                                       f"{root / 'calib_results.txt'} ({channel})")
-                    crops[channel] = read_window(images[channel], camera.size, windows[channel])
+            points, labels, boxes, images, crops = frame_inputs(root, folder, frame_id, lidar_poses, camera_poses,
+                                                                camera, crop_size, windows)
         except BadInput as error:
             if not options.skip_bad:
                 raise
             result.skipped.append({"scene": plan.name, "frame": frame_id, "error": str(error)})
             continue
-        world_from_lidar = lidar_poses[frame]
-        lidar_from_world = np.linalg.inv(world_from_lidar)
-        sample_token = token("sample", DATASET, plan.source, frame_id)
-        stamp = frame * FRAME_PERIOD_US
-        samples.append({"token": sample_token, "timestamp": stamp, "scene_token": scene_token})
-        readings = [(LIDAR, f"samples/{LIDAR}/{scene_name}__{vehicle}__{LIDAR}__{frame_id}.pcd.bin", "pcd", 0, 0,
-                     lidar_cs["token"])]
+        mounted = np.linalg.inv(lidar_poses[frame]) @ np.array([camera_poses[ch][frame] for ch in images]) @ \
+            SENSOR_FROM_CAMERA
+        if not rig:
+            rig = dict(zip(images, mounted))
+        moved = ~np.isclose(mounted[:, :3], np.array(list(rig.values()))[:, :3], atol=1e-4).all(axis=(1, 2))
+        if moved.any():
+            raise BadInput(f"{folder / CAMERAS[list(images)[np.argmax(moved)]] / 'sensor_metadata.txt'}: frame "
+                           f"{frame}: the camera moved relative to the LiDAR (more than 0.1 mm / 1e-4 rad)")
         for channel, source in images.items():
-            lidar_from_camera = lidar_from_world @ camera_poses[channel][frame] @ SENSOR_FROM_CAMERA
-            if channel not in calibrated:
-                sensor, calibrated[channel] = camera_record(camera, lidar_from_camera, channel, plan.name,
-                                                            windows.get(channel))
-                tables["sensor"].append(sensor)
-                tables["calibrated_sensor"].append(calibrated[channel])
-            elif not np.allclose(lidar_from_camera[:3], calibration_matrix(calibrated[channel]), atol=1e-4):
-                raise BadInput(f"{folder / CAMERAS[channel] / 'sensor_metadata.txt'}: frame {frame}: the camera "
-                               "moved relative to the LiDAR (more than 0.1 mm / 1e-4 rad)")
-            width, height = windows[channel][2:] if cropping else camera.size
-            readings.append((channel, f"samples/{channel}/{scene_name}__{vehicle}__{channel}__{frame_id}.png", "png",
-                             width, height, calibrated[channel]["token"]))
-            if cropping:
-                write_png(crops[channel], out / readings[-1][1])
-            else:
-                place_image(source, out / readings[-1][1], options.images)
-        write_lidar(points, out / readings[0][1])
-        ego_pose = pose_record(world_from_lidar)
-        for channel, filename, fileformat, width, height, cs_token in readings:
-            pose_token = token("ego_pose", DATASET, plan.source, frame_id, channel)
-            tables["ego_pose"].append({"token": pose_token, "timestamp": stamp, **ego_pose})
-            chains[channel].append({
-                "token": token("sample_data", DATASET, plan.source, frame_id, channel), "sample_token": sample_token,
-                "ego_pose_token": pose_token, "calibrated_sensor_token": cs_token, "filename": filename,
-                "fileformat": fileformat, "width": width, "height": height, "timestamp": stamp, "is_key_frame": True})
-        transforms = np.array([box_transform(np.array(label["bounding_box"], dtype=np.float64)) for label in labels])
-        counts = count_points_in_boxes(points[:, :3], transforms.reshape(-1, 4, 4))
-        rotation = Quaternion(matrix=orthonormal(world_from_lidar[:3, :3]))
-        for label, count in zip(labels, counts):
-            x, y, z, length, width, height, yaw = (float(v) for v in label["bounding_box"])
-            centre = world_from_lidar[:3, :3] @ [x, y, z] + world_from_lidar[:3, 3]
-            box_rotation = rotation * Quaternion(axis=[0.0, 0.0, 1.0], angle=yaw)
-            instances.setdefault(label["id"], []).append({
+            store_image(out / camera_filename(plan.source, channel, frame_id), options.images, source,
+                        crops.get(channel))
+        write_lidar(points, out / camera_filename(plan.source, LIDAR, frame_id))
+        sample_token = token("sample", DATASET, plan.source, frame_id)
+        counts = count_points_in_boxes(points[:, :3], box_transforms(boxes))
+        world_from_lidar = lidar_poses[frame]
+        centres = boxes[:, :3] @ world_from_lidar[:3, :3].T + world_from_lidar[:3, 3]
+        rotations = yawed_quaternions(pose_rotations[frame], boxes[:, 6])
+        for label, box, centre, rotation, count in zip(labels, boxes.tolist(), centres.tolist(), rotations.tolist(),
+                                                       counts.tolist()):
+            instances.setdefault(label["id"], []).append((label["class"], {
                 "token": token("sample_annotation", DATASET, plan.name, label["id"], frame_id),
                 "sample_token": sample_token, "instance_token": token("instance", DATASET, plan.name, label["id"]),
-                "attribute_tokens": [], "visibility_token": VISIBILITY_TOKEN,
-                "translation": [float(v) for v in centre], "size": [width, length, height],
-                "rotation": [float(v) for v in box_rotation.elements], "num_lidar_pts": int(count), "num_radar_pts": 0,
-                "class": label["class"]})
-    link_chain(samples)
-    tables["sample"] = samples
-    for rows in chains.values():
-        link_chain(rows)
-        tables["sample_data"].extend(rows)
-    for actor, rows in sorted(instances.items()):
-        classes = {row.pop("class") for row in rows}
-        if len(classes) > 1:
-            raise BadInput(f"{folder / 'label_3d'}: object id {actor}: field 'class' changes between frames")
-        link_chain(rows)
-        tables["sample_annotation"].extend(rows)
-        tables["instance"].append({"token": rows[0]["instance_token"], "category_token": token("category", *classes),
-                                   "nbr_annotations": len(rows), "first_annotation_token": rows[0]["token"],
-                                   "last_annotation_token": rows[-1]["token"]})
-    if samples:
-        tables["scene"].append({"token": scene_token, "name": plan.name, "log_token": log["token"],
-                                "nbr_samples": len(samples), "description": f"{plan.source} ({plan.split})",
-                                "first_sample_token": samples[0]["token"], "last_sample_token": samples[-1]["token"]})
+                "attribute_tokens": [], "visibility_token": VISIBILITY_TOKEN, "translation": centre,
+                "size": [box[4], box[3], box[5]], "rotation": rotation, "num_lidar_pts": count,
+                "num_radar_pts": 0}))
+        frames.append(frame_id)
+    for channel, mounted in rig.items():
+        sensor, calibrated = camera_record(camera, mounted, channel, plan.name, windows.get(channel))
+        tables["sensor"].append(sensor)
+        tables["calibrated_sensor"].append(calibrated)
+    scene_token = token("scene", DATASET, plan.name)
+    tables.update(frame_tables(plan, scene_token, frames, lidar_poses, lidar_cs["token"],
+                               {ch: row["token"] for ch, row in zip(rig, tables["calibrated_sensor"][1:])},
+                               {ch: windows[ch][2:] if crop_size else camera.size for ch in rig}))
+    tables.update(annotation_tables(folder, instances))
+    if frames:
+        tables["scene"] = [{"token": scene_token, "name": plan.name, "log_token": log["token"],
+                            "nbr_samples": len(frames), "description": f"{plan.source} ({plan.split})",
+                            "first_sample_token": tables["sample"][0]["token"],
+                            "last_sample_token": tables["sample"][-1]["token"]}]
     return result
 
 
-def calibration_matrix(record: dict) -> np.ndarray:
-    """3x4 [R | t] of a calibrated_sensor record."""
-    return np.hstack([Quaternion(record["rotation"]).rotation_matrix, np.array(record["translation"])[:, None]])
+def camera_filename(source: str, channel: str, frame_id: str) -> str:
+    """Store path of a sensor reading (``.pcd.bin`` for LIDAR_TOP, ``.png`` for the cameras)."""
+    scene_name, vehicle = source.split("/")
+    suffix = "pcd.bin" if channel == LIDAR else "png"
+    return f"samples/{channel}/{scene_name}__{vehicle}__{channel}__{frame_id}.{suffix}"
+
+
+def frame_tables(plan: ScenePlan, scene_token: str, frames: list[str], lidar_poses: dict, lidar_cs_token: str,
+                 camera_cs_tokens: dict, sizes: dict) -> dict:
+    """sample, sample_data and ego_pose rows of the converted ``frames`` (every reading of a frame shares the
+    LiDAR's pose and the frame's time)."""
+    poses = pose_records(np.array([lidar_poses[int(f)] for f in frames]).reshape(-1, 4, 4))
+    samples, ego_poses = [], []
+    chains: dict[str, list] = {LIDAR: [], **{ch: [] for ch in camera_cs_tokens}}
+    for frame_id, pose in zip(frames, poses):
+        sample_token = token("sample", DATASET, plan.source, frame_id)
+        stamp = int(frame_id) * FRAME_PERIOD_US
+        samples.append({"token": sample_token, "timestamp": stamp, "scene_token": scene_token})
+        readings = [(LIDAR, "pcd", 0, 0, lidar_cs_token)]
+        readings += [(ch, "png", *sizes[ch], cs_token) for ch, cs_token in camera_cs_tokens.items()]
+        for channel, fileformat, width, height, cs_token in readings:
+            pose_token = token("ego_pose", DATASET, plan.source, frame_id, channel)
+            ego_poses.append({"token": pose_token, "timestamp": stamp, **pose})
+            chains[channel].append({
+                "token": token("sample_data", DATASET, plan.source, frame_id, channel), "sample_token": sample_token,
+                "ego_pose_token": pose_token, "calibrated_sensor_token": cs_token,
+                "filename": camera_filename(plan.source, channel, frame_id), "fileformat": fileformat,
+                "width": width, "height": height, "timestamp": stamp, "is_key_frame": True})
+    link_chain(samples)
+    sample_data = []
+    for rows in chains.values():
+        link_chain(rows)
+        sample_data.extend(rows)
+    return {"sample": samples, "sample_data": sample_data, "ego_pose": ego_poses}
+
+
+def annotation_tables(folder: Path, instances: dict) -> dict:
+    """instance and sample_annotation rows: one instance per actor id, its (class, row) boxes chained in frame
+    order; an actor whose class changes is BadInput."""
+    instance_rows, annotations = [], []
+    for actor, boxes in sorted(instances.items()):
+        classes = {name for name, _ in boxes}
+        if len(classes) > 1:
+            raise BadInput(f"{folder / 'label_3d'}: object id {actor}: field 'class' changes between frames")
+        rows = [row for _, row in boxes]
+        link_chain(rows)
+        annotations.extend(rows)
+        instance_rows.append({"token": rows[0]["instance_token"], "category_token": token("category", *classes),
+                              "nbr_annotations": len(rows), "first_annotation_token": rows[0]["token"],
+                              "last_annotation_token": rows[-1]["token"]})
+    return {"instance": instance_rows, "sample_annotation": annotations}

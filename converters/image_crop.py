@@ -20,7 +20,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from calibkit.cli_support import UserError, atomic_write_bytes
+from calibkit.cli_support import UserError
 from converters.work import BadInput
 
 SIZE = re.compile(r"^(\d+)x(\d+)$")
@@ -91,10 +91,3 @@ def cut_window(image: np.ndarray, source_size: tuple[int, int], window: tuple[in
     x0, y0, width, height = window
     return np.ascontiguousarray(image[y0:y0 + height, x0:x0 + width])
 
-
-def write_png(image: np.ndarray, target: Path) -> None:
-    """Lossless PNG of ``image``, written atomically."""
-    ok, data = cv2.imencode(".png", image)
-    if not ok:
-        raise RuntimeError(f"PNG encoding failed for {target}")
-    atomic_write_bytes(target, data.tobytes())

@@ -26,11 +26,12 @@ import numpy as np
 import calibkit
 from calibkit.io.kitti360_calib import read_transforms
 from converters.boxes import box_parameters, count_points_in_boxes
-from converters.image_crop import crop_window, cropped_record, read_window, write_png
+from converters.image_crop import crop_window, cropped_record, read_window
 from converters.kitti360_source import BadInput, read_bboxes, read_poses, read_scan, read_timestamps, read_windows
-from converters.nuscenes_store import (attribute_rows, category_rows, link_chain, log_and_map, pose_record, token,
-                                       yaw_quaternion)
-from converters.sensor_files import place_image, write_lidar
+from converters.nuscenes_store import (attribute_rows, category_rows, link_chain, log_and_map, pose_record,
+                                       pose_records, token)
+from converters.rotations import yawed_quaternions
+from converters.sensor_files import store_image, write_lidar
 from converters.work import Options, SceneResult, ScenePlan
 
 DATASET = "kitti360"
@@ -94,12 +95,13 @@ class SequenceData:
 
 def sequence_arrays(objects: list) -> dict:
     """The per-object fields of :class:`SequenceData` that do not depend on the frame, computed once."""
-    boxes = []
-    for obj in objects:
-        centre, (length, width, height), yaw = box_parameters(obj.transform)
-        boxes.append(([float(v) for v in centre], [float(width), float(length), float(height)], yaw_quaternion(yaw)))
-    return {"boxes": tuple(boxes), "timestamps": np.array([o.timestamp for o in objects], dtype=np.int64),
-            "transforms": np.array([o.transform for o in objects], dtype=np.float64).reshape(-1, 4, 4),
+    transforms = np.array([o.transform for o in objects], dtype=np.float64).reshape(-1, 4, 4)
+    parameters = [box_parameters(t) for t in transforms]
+    rotations = yawed_quaternions([1.0, 0.0, 0.0, 0.0], [yaw for _, _, yaw in parameters]).tolist()
+    boxes = tuple((centre.tolist(), [float(size[1]), float(size[0]), float(size[2])], rotation)
+                  for (centre, size, _), rotation in zip(parameters, rotations))
+    return {"boxes": boxes, "timestamps": np.array([o.timestamp for o in objects], dtype=np.int64),
+            "transforms": transforms,
             "min_points": np.array([STATIC_MIN_POINTS.get(LABELS[o.kitti_id][0], STATIC_MIN_POINTS_DEFAULT)
                                     for o in objects], dtype=np.int64)}
 
@@ -137,10 +139,10 @@ def load_sequence(root: Path, sequence: str) -> SequenceData:
                         camera_stamps, tuple(objects), **sequence_arrays(objects))
 
 
-def plan_scenes(root: Path, subsample: int = 1, skip_bad: bool = False) -> list[ScenePlan]:
+def plan_scenes(root: Path, subsample: int, options: Options) -> list[ScenePlan]:
     """Scenes (one per clipped annotation window) with their frames; training scenes keep every ``subsample``-th
     frame starting with the first (C7), validation scenes all. A sequence with bad poses, timestamps or boxes stops
-    the planning, or with ``skip_bad`` gives its scenes that error."""
+    the planning, or with ``--skip-bad`` gives its scenes that error."""
     load_calibration(root)                  # dataset-level: bad calibration stops even with skip_bad
     windows = sorted(read_windows(root), key=lambda w: (w.sequence, w.start, w.end))
     plans, last_end = [], {}
@@ -153,7 +155,7 @@ def plan_scenes(root: Path, subsample: int = 1, skip_bad: bool = False) -> list[
         try:
             data = load_sequence(root, window.sequence)
         except BadInput as error:
-            if not skip_bad:
+            if not options.skip_bad:
                 raise
             plans.append(ScenePlan(name, SPLIT_NAMES[window.split], window.sequence, (), str(error)))
             continue
@@ -209,102 +211,125 @@ def frame_boxes(data: SequenceData, frame: int, scan: np.ndarray, world_from_vel
     selected = np.flatnonzero((data.timestamps == frame) | (data.timestamps == -1))
     in_velo = np.linalg.inv(world_from_velo) @ data.transforms[selected]
     static = data.timestamps[selected] == -1
-    selected, in_velo = (v[~static | (np.linalg.norm(in_velo[:, :3, 3], axis=1) <= STATIC_RANGE_M)]
-                         for v in (selected, in_velo))
+    near = ~static | (np.linalg.norm(in_velo[:, :3, 3], axis=1) <= STATIC_RANGE_M)
+    selected, in_velo, static = selected[near], in_velo[near], static[near]
     counts = count_points_in_boxes(scan[:, :3], in_velo)
-    keep = (data.timestamps[selected] != -1) | (counts > data.min_points[selected])
-    return [(int(i), int(c)) for i, c in zip(selected[keep], counts[keep])]
+    keep = ~static | (counts > data.min_points[selected])
+    return zip(selected[keep].tolist(), counts[keep].tolist())
+
+
+def frame_inputs(folders: dict, data: SequenceData, frame: int, cameras: dict, windows: dict):
+    """The scan ``(N, 4)``, the images (channel -> path) and their ``--images crop`` windows (channel -> pixels,
+    empty without a crop) of a posed frame; BadInput naming the file when one is missing or bad."""
+    scan = read_scan(folders[LIDAR] / f"{frame:010d}.bin")
+    images, crops = {}, {}
+    for channel in FISHEYES:
+        if data.camera_stamps[channel][frame] is None:
+            raise BadInput(f"{folders[channel].parent / 'timestamps.txt'}:{frame + 1}: empty timestamp for an image "
+                           "of a posed frame")
+        images[channel] = folders[channel] / f"{frame:010d}.png"
+        if not images[channel].is_file():
+            raise BadInput(f"{images[channel]}: missing image")
+        if windows:
+            crops[channel] = read_window(images[channel], cameras[channel].size, windows[channel])
+    return scan, images, crops
 
 
 def convert_scene(root: Path, out: Path, plan: ScenePlan, options: Options) -> SceneResult:
     """Write the scene's sensor files under ``out`` and return its table rows (the fragment)."""
     data = load_sequence(root, plan.source)
     calibration = load_calibration(root)
-    result = SceneResult(tables={name: [] for name in ("sample", "sample_data", "ego_pose", "sample_annotation",
-                                                       "instance", "scene", "log", "map")})
     windows = crop_windows(root, options.crop if options.images == "crop" else None)
-    result.tables.update(shared_tables(root, windows))
+    result = SceneResult(tables=shared_tables(root, windows))
     log, map_record = log_and_map(plan.source, "annieway", plan.source[:10], "karlsruhe")
-    result.tables["log"].append(log)
-    result.tables["map"].append(map_record)
-    scene_token = token("scene", DATASET, plan.name)
-    velo_dir = sequence_dir(root, "data_3d_raw", plan.source) / "velodyne_points" / "data"
-    chains: dict[str, list] = {channel: [] for channel in (LIDAR, *FISHEYES)}
-    instances: dict[tuple[int, int], list] = {}
-    samples = []
+    result.tables.update(log=[log], map=[map_record])
+    folders = {LIDAR: sequence_dir(root, "data_3d_raw", plan.source) / "velodyne_points" / "data",
+               **{ch: sequence_dir(root, "data_2d_raw", plan.source) / name / "data_rgb"
+                  for ch, name in FISHEYES.items()}}
+    sizes = {ch: windows[ch][2:] if windows else calibration.cameras[ch].size for ch in FISHEYES}
+    pose_from_velo = np.linalg.inv(FLU_FROM_FRD) @ calibration.ego_from_velo
+    frames, instances = [], {}
     for frame in plan.frames:
         try:
-            scan = read_scan(velo_dir / f"{frame:010d}.bin")
-            images, crops = {}, {}
-            for channel, name in FISHEYES.items():
-                if data.camera_stamps[channel][frame] is None:
-                    raise BadInput(f"{sequence_dir(root, 'data_2d_raw', plan.source) / name / 'timestamps.txt'}:"
-                                   f"{frame + 1}: empty timestamp for an image of a posed frame")
-                images[channel] = sequence_dir(root, "data_2d_raw", plan.source) / name / "data_rgb" / \
-                    f"{frame:010d}.png"
-                if not images[channel].is_file():
-                    raise BadInput(f"{images[channel]}: missing image")
-                if windows:
-                    crops[channel] = read_window(images[channel], calibration.cameras[channel].size,
-                                                 windows[channel])
+            scan, images, crops = frame_inputs(folders, data, frame, calibration.cameras, windows)
         except BadInput as error:
             if not options.skip_bad:
                 raise
             result.skipped.append({"scene": plan.name, "frame": frame, "error": str(error)})
             continue
-        sample_token = token("sample", DATASET, plan.source, frame)
-        stamp = data.lidar_stamps[frame]
-        samples.append({"token": sample_token, "timestamp": stamp, "scene_token": scene_token})
-        world_from_ego = data.poses[frame] @ FLU_FROM_FRD
-        readings = [(LIDAR, stamp, lidar_filename(plan.source, frame), "pcd", 0, 0)]
         for channel, source in images.items():
-            camera = calibration.cameras[channel]
-            width, height = windows[channel][2:] if windows else camera.size
-            readings.append((channel, data.camera_stamps[channel][frame],
-                             f"samples/{channel}/{plan.source}__{channel}__{frame:010d}.png", "png", width, height))
-            if windows:
-                write_png(crops[channel], out / readings[-1][2])
-            else:
-                place_image(source, out / readings[-1][2], options.images)
-        write_lidar(scan, out / readings[0][2])
-        ego_pose = pose_record(world_from_ego)
-        for channel, time_us, filename, fileformat, width, height in readings:
-            pose_token = token("ego_pose", DATASET, plan.source, frame, channel)
-            result.tables["ego_pose"].append({"token": pose_token, "timestamp": time_us, **ego_pose})
-            chains[channel].append({
-                "token": token("sample_data", DATASET, plan.source, frame, channel), "sample_token": sample_token,
-                "ego_pose_token": pose_token, "calibrated_sensor_token": token("calibrated_sensor", DATASET, channel),
-                "filename": filename, "fileformat": fileformat, "width": width, "height": height,
-                "timestamp": time_us, "is_key_frame": True})
-        world_from_velo = data.poses[frame] @ np.linalg.inv(FLU_FROM_FRD) @ calibration.ego_from_velo
-        for index, count in frame_boxes(data, frame, scan, world_from_velo):
+            store_image(out / camera_filename(plan.source, channel, frame), options.images, source,
+                        crops.get(channel))
+        write_lidar(scan, out / lidar_filename(plan.source, frame))
+        sample_token = token("sample", DATASET, plan.source, frame)
+        for index, count in frame_boxes(data, frame, scan, data.poses[frame] @ pose_from_velo):
             obj = data.objects[index]
             instances.setdefault((obj.kitti_id, obj.instance_id), []).append((sample_token, index, count))
+        frames.append(frame)
+    scene_token = token("scene", DATASET, plan.name)
+    result.tables.update(frame_tables(plan.source, scene_token, frames, data, sizes))
+    result.tables.update(annotation_tables(plan.name, instances, data))
+    if frames:
+        result.tables["scene"] = [{
+            "token": scene_token, "name": plan.name, "log_token": log["token"], "nbr_samples": len(frames),
+            "description": f"Sequence {plan.source} frames {plan.frames[0]}-{plan.frames[-1]}",
+            "first_sample_token": result.tables["sample"][0]["token"],
+            "last_sample_token": result.tables["sample"][-1]["token"]}]
+    return result
+
+
+def camera_filename(sequence: str, channel: str, frame: int) -> str:
+    return f"samples/{channel}/{sequence}__{channel}__{frame:010d}.png"
+
+
+def frame_tables(sequence: str, scene_token: str, frames: list[int], data: SequenceData, sizes: dict) -> dict:
+    """sample, sample_data and ego_pose rows of the converted ``frames`` (one pose per frame, each sensor reading
+    with its own timestamp)."""
+    poses = pose_records(np.array([data.poses[f] @ FLU_FROM_FRD for f in frames]).reshape(-1, 4, 4))
+    samples, ego_poses = [], []
+    chains: dict[str, list] = {channel: [] for channel in (LIDAR, *FISHEYES)}
+    calibrated = {channel: token("calibrated_sensor", DATASET, channel) for channel in chains}
+    for frame, pose in zip(frames, poses):
+        sample_token = token("sample", DATASET, sequence, frame)
+        samples.append({"token": sample_token, "timestamp": data.lidar_stamps[frame], "scene_token": scene_token})
+        readings = [(LIDAR, data.lidar_stamps[frame], lidar_filename(sequence, frame), "pcd", 0, 0)]
+        readings += [(ch, data.camera_stamps[ch][frame], camera_filename(sequence, ch, frame), "png", *sizes[ch])
+                     for ch in FISHEYES]
+        for channel, time_us, filename, fileformat, width, height in readings:
+            pose_token = token("ego_pose", DATASET, sequence, frame, channel)
+            ego_poses.append({"token": pose_token, "timestamp": time_us, **pose})
+            chains[channel].append({
+                "token": token("sample_data", DATASET, sequence, frame, channel), "sample_token": sample_token,
+                "ego_pose_token": pose_token, "calibrated_sensor_token": calibrated[channel], "filename": filename,
+                "fileformat": fileformat, "width": width, "height": height, "timestamp": time_us,
+                "is_key_frame": True})
     link_chain(samples)
+    sample_data = []
     for rows in chains.values():
         link_chain(rows)
-        result.tables["sample_data"].extend(rows)
-    result.tables["sample"] = samples
+        sample_data.extend(rows)
+    return {"sample": samples, "sample_data": sample_data, "ego_pose": ego_poses}
+
+
+def annotation_tables(scene_name: str, instances: dict, data: SequenceData) -> dict:
+    """instance and sample_annotation rows: one instance per (kittiId, instanceId) of the scene, its boxes
+    (sample token, object index, num_lidar_pts) in frame order, chained."""
     attributes = [token("attribute", name) for name in ATTRIBUTES[:2]]
+    instance_rows, annotations = [], []
     for (kitti_id, instance_id), boxes in sorted(instances.items()):
-        instance_token = token("instance", DATASET, plan.name, kitti_id, instance_id)
+        instance_token = token("instance", DATASET, scene_name, kitti_id, instance_id)
         rows = []
         for sample_token, index, count in boxes:
             translation, size, rotation = data.boxes[index]
-            rows.append({"token": token("sample_annotation", DATASET, plan.name, kitti_id, instance_id, sample_token),
+            rows.append({"token": token("sample_annotation", DATASET, scene_name, kitti_id, instance_id,
+                                        sample_token),
                          "sample_token": sample_token, "instance_token": instance_token,
                          "attribute_tokens": [attributes[int(data.objects[index].timestamp >= 0)]],
-                         "visibility_token": VISIBILITY_TOKEN, "translation": list(translation), "size": list(size),
-                         "rotation": list(rotation), "num_lidar_pts": count, "num_radar_pts": 0})
+                         "visibility_token": VISIBILITY_TOKEN, "translation": translation, "size": size,
+                         "rotation": rotation, "num_lidar_pts": count, "num_radar_pts": 0})
         link_chain(rows)
-        result.tables["sample_annotation"].extend(rows)
-        result.tables["instance"].append({"token": instance_token,
-                                          "category_token": token("category", LABELS[kitti_id][1]),
-                                          "nbr_annotations": len(rows), "first_annotation_token": rows[0]["token"],
-                                          "last_annotation_token": rows[-1]["token"]})
-    if samples:
-        result.tables["scene"].append({
-            "token": scene_token, "name": plan.name, "log_token": log["token"], "nbr_samples": len(samples),
-            "description": f"Sequence {plan.source} frames {plan.frames[0]}-{plan.frames[-1]}",
-            "first_sample_token": samples[0]["token"], "last_sample_token": samples[-1]["token"]})
-    return result
+        annotations.extend(rows)
+        instance_rows.append({"token": instance_token, "category_token": token("category", LABELS[kitti_id][1]),
+                              "nbr_annotations": len(rows), "first_annotation_token": rows[0]["token"],
+                              "last_annotation_token": rows[-1]["token"]})
+    return {"instance": instance_rows, "sample_annotation": annotations}

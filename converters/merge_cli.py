@@ -9,13 +9,12 @@ run's byte for byte. The shard folders are only read.
 """
 from __future__ import annotations
 
-import json
 import os
 import shutil
 from pathlib import Path
 
 from calibkit.cli_support import UserError, atomic_write_bytes
-from converters.nuscenes_store import FRAGMENTS
+from converters.nuscenes_store import FRAGMENTS, Fragment, parse_fragment
 from converters.pipeline import PLAN, finish, read_plan, record_plan
 
 
@@ -43,7 +42,8 @@ def merge(shards: list[Path], out: Path) -> dict:
     fragments = _collect_fragments(shards, plan["scenes"])
     out.mkdir(parents=True, exist_ok=True)
     for name, (shard, data) in fragments.items():
-        for filename in _sensor_files(json.loads(data), shard / FRAGMENTS / f"{name}.json"):
+        path = shard / FRAGMENTS / f"{name}.json"
+        for filename in _sensor_files(parse_fragment(data, path), path):
             _place(shard / filename, out / filename)
         atomic_write_bytes(out / FRAGMENTS / f"{name}.json", data)
     record_plan(out, plan)
@@ -76,16 +76,16 @@ def _collect_fragments(shards: list[Path], scenes: list[str]) -> dict[str, tuple
             found.setdefault(name, (shard, data))
     missing = [name for name in scenes if name not in found]
     if missing:
-        raise UserError(f"{', '.join(map(str, shards))}: {len(missing)} of {len(scenes)} scenes are in no shard (first: {missing[0]}); "
-                        "convert the missing --shard I/N first")
+        raise UserError(f"{', '.join(map(str, shards))}: {len(missing)} of {len(scenes)} scenes are in no shard "
+                        f"(first: {missing[0]}); convert the missing --shard I/N first")
     return {name: found[name] for name in scenes}
 
 
-def _sensor_files(fragment: dict, path: Path) -> list[str]:
+def _sensor_files(fragment: Fragment, path: Path) -> list[str]:
     try:
-        return [row["filename"] for row in fragment["tables"].get("sample_data", [])]
-    except (KeyError, TypeError, AttributeError):
-        raise UserError(f"{path}: field 'tables.sample_data': malformed scene fragment") from None
+        return [row["filename"] for row in fragment.rows("sample_data")]
+    except (KeyError, TypeError, ValueError):
+        raise UserError(f"{path}: table 'sample_data': malformed scene fragment") from None
 
 
 def _place(source: Path, target: Path) -> None:

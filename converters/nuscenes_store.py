@@ -1,27 +1,34 @@
 """nuScenes v1.0 store writing (datasets.md §5): deterministic tokens, per-scene fragments, the final tables.
 
-A conversion writes each scene as one *fragment* ``<out>/.fragments/<scene name>.json`` (its rows of every table,
-written atomically once the scene's sensor files are in place); the fragment is the scene's commit marker, so a
-killed run resumes by skipping scenes whose fragment exists. :func:`merge_fragments` joins the fragments (shared
-records such as sensors, calibrations, logs and maps are de-duplicated by token and must agree) into the 13 tables,
-``splits.json`` and one 1x1 map PNG per log. Rows keep the order of scene names, so re-runs give identical bytes.
+A conversion writes each scene as one *fragment* ``<out>/.fragments/<scene name>.json`` (JSON lines, written
+atomically once the scene's sensor files are in place); the fragment is the scene's commit marker, so a killed run
+resumes by skipping scenes whose fragment exists. Line 1 is a header: scene, split, skipped input, the scene's shared
+records (sensors, calibrations, logs, maps, ...), its other tables with their row counts and its boxes per category;
+each further line is the canonical JSON text of one of those tables' rows. :func:`merge_fragments` joins the
+fragments into the 13 tables, ``splits.json`` and one 1x1 map PNG per log: shared records are de-duplicated by
+token and must agree, the other tables' texts are joined without decoding them. Rows keep the order of scene names,
+so re-runs give identical bytes.
 """
 from __future__ import annotations
 
 import hashlib
 import json
 import uuid
+from collections import Counter
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
-from pyquaternion import Quaternion
 
 from calibkit.cli_support import UserError, atomic_write_bytes, atomic_write_text
+from converters.rotations import matrix_quaternions
 
 TABLES = ("attribute", "calibrated_sensor", "category", "ego_pose", "instance", "log", "map", "sample",
           "sample_annotation", "sample_data", "scene", "sensor", "visibility")
 SHARED_TABLES = ("attribute", "calibrated_sensor", "category", "log", "map", "sensor", "visibility")
+SCENE_TABLES = tuple(name for name in TABLES if name not in SHARED_TABLES)
+HEADER_FIELDS = {"scene", "split", "skipped", "shared", "tables", "boxes"}
 FRAGMENTS = ".fragments"
 TOKEN_NAMESPACE = uuid.uuid5(uuid.NAMESPACE_URL, "https://github.com/ga-hf/converters")
 NAMESPACE_BYTES = TOKEN_NAMESPACE.bytes
@@ -40,23 +47,17 @@ def token(*keys) -> str:
     return digest.hex()
 
 
-def orthonormal(rotation: np.ndarray) -> np.ndarray:
-    """Nearest rotation matrix (SVD) of a 3x3 ``rotation`` (datasets.md C1)."""
-    u, _, vt = np.linalg.svd(np.asarray(rotation, dtype=np.float64))
-    return u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
+def pose_records(matrices: np.ndarray) -> list[dict]:
+    """``{"translation": [3], "rotation": [w, x, y, z]}`` of 4x4 rigid transforms (N, 4, 4) (rotations
+    re-orthonormalised, w >= 0)."""
+    matrices = np.asarray(matrices, dtype=np.float64).reshape(-1, 4, 4)
+    return [{"translation": t, "rotation": q}
+            for t, q in zip(matrices[:, :3, 3].tolist(), matrix_quaternions(matrices[:, :3, :3]).tolist())]
 
 
 def pose_record(matrix: np.ndarray) -> dict:
-    """``{"translation": [3], "rotation": [w, x, y, z]}`` of a 4x4 rigid transform (rotation re-orthonormalised)."""
-    quaternion = Quaternion(matrix=orthonormal(matrix[:3, :3]))
-    if quaternion.w < 0:
-        quaternion = -quaternion
-    return {"translation": [float(v) for v in matrix[:3, 3]], "rotation": [float(v) for v in quaternion.elements]}
-
-
-def yaw_quaternion(yaw: float) -> list[float]:
-    """[w, x, y, z] of a rotation by ``yaw`` about +z (datasets.md §5.6)."""
-    return [float(v) for v in Quaternion(axis=[0.0, 0.0, 1.0], angle=float(yaw)).elements]
+    """:func:`pose_records` of one 4x4 ``matrix``."""
+    return pose_records(matrix)[0]
 
 
 def link_chain(rows: list[dict]) -> None:
@@ -84,8 +85,8 @@ def log_and_map(logfile: str, vehicle: str, date: str, location: str) -> tuple[d
 
 
 def dumps(rows) -> str:
-    """Canonical JSON text (sorted keys, no NaN) so equal tables give equal bytes."""
-    return json.dumps(rows, sort_keys=True, allow_nan=False) + "\n"
+    """Canonical JSON text (sorted keys, no NaN) so equal tables give equal bytes (rows are trees: no cycle check)."""
+    return json.dumps(rows, sort_keys=True, allow_nan=False, check_circular=False) + "\n"
 
 
 def write_fragment(out: Path, scene_name: str, tables: dict[str, list[dict]], split: str,
@@ -94,21 +95,55 @@ def write_fragment(out: Path, scene_name: str, tables: dict[str, list[dict]], sp
     unknown = set(tables) - set(TABLES)
     if unknown:
         raise ValueError(f"unknown tables {sorted(unknown)}")
-    atomic_write_text(out / FRAGMENTS / f"{scene_name}.json",
-                      dumps({"scene": scene_name, "split": split, "tables": tables, "skipped": skipped}))
+    own = [name for name in SCENE_TABLES if tables.get(name)]
+    category_of = {row["token"]: row["category_token"] for row in tables.get("instance", [])}
+    boxes = Counter(category_of[row["instance_token"]] for row in tables.get("sample_annotation", []))
+    header = {"scene": scene_name, "split": split, "skipped": skipped,
+              "shared": {name: tables[name] for name in SHARED_TABLES if tables.get(name)},
+              "tables": [[name, len(tables[name])] for name in own], "boxes": dict(sorted(boxes.items()))}
+    atomic_write_text(out / FRAGMENTS / f"{scene_name}.json", "".join(dumps(v) for v in
+                                                                   [header, *(tables[name] for name in own)]))
 
 
 def fragment_done(out: Path, scene_name: str) -> bool:
     return (out / FRAGMENTS / f"{scene_name}.json").is_file()
 
 
-def read_fragment(out: Path, scene_name: str) -> dict:
-    path = out / FRAGMENTS / f"{scene_name}.json"
+@dataclass
+class Fragment:
+    header: dict               # scene, split, skipped, shared (rows), tables ([name, rows]), boxes (per category)
+    texts: dict[str, str]      # table -> canonical JSON text of its rows (one line, no newline)
+
+    def rows(self, table: str) -> list[dict]:
+        return json.loads(self.texts[table]) if table in self.texts else []
+
+
+def parse_fragment(data: bytes, path: Path) -> Fragment:
+    """The :class:`Fragment` in the bytes of the fragment file ``path``; a malformed one is a UserError naming it."""
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as error:
+        lines = data.decode("utf-8").split("\n")
+        header = json.loads(lines[0])
+        names = [name for name, _ in header["tables"]]
+        texts = dict(zip(names, lines[1:-1]))
+        if set(header) != HEADER_FIELDS or not set(names) <= set(SCENE_TABLES) or \
+                not set(header["shared"]) <= set(SHARED_TABLES) or not isinstance(header["boxes"], dict) or \
+                len(lines) != len(names) + 2 or len(texts) != len(names) or lines[-1] or \
+                not all(len(t) > 2 and t[0] == "[" and t[-1] == "]" for t in texts.values()):
+            raise ValueError("expected a header line and one line of rows per table")
+        return Fragment(header, texts)
+    except (ValueError, KeyError, TypeError, IndexError) as error:
         raise UserError(f"{path}: unreadable scene fragment ({error}); delete it and run again with --resume") \
             from None
+
+
+def read_fragment(out: Path, scene_name: str) -> Fragment:
+    path = out / FRAGMENTS / f"{scene_name}.json"
+    try:
+        data = path.read_bytes()
+    except OSError as error:
+        raise UserError(f"{path}: unreadable scene fragment ({error}); delete it and run again with --resume") \
+            from None
+    return parse_fragment(data, path)
 
 
 def map_png() -> bytes:
@@ -117,37 +152,48 @@ def map_png() -> bytes:
     return data.tobytes()
 
 
-def merge_fragments(out: Path, version: str, scene_names: list[str]) -> tuple[dict[str, list[dict]], list[dict]]:
+@dataclass
+class Merged:
+    rows: dict[str, int]               # table -> row count
+    shared: dict[str, list[dict]]      # shared table -> its rows
+    boxes: Counter                     # category token -> sample_annotation rows
+    skipped: list[dict]                # skipped-input records of all scenes
+
+
+def merge_fragments(out: Path, version: str, scene_names: list[str]) -> Merged:
     """Write ``<out>/<version>/`` (13 tables + ``splits.json``) and the map PNGs from the scene fragments, in the
-    order of ``scene_names``; returns the tables and the skipped-input records of all scenes."""
-    tables: dict[str, list[dict]] = {name: [] for name in TABLES}
+    order of ``scene_names``."""
+    texts: dict[str, list[str]] = {name: [] for name in SCENE_TABLES}
     shared: dict[str, dict[str, dict]] = {name: {} for name in SHARED_TABLES}
     splits: dict[str, list[str]] = {}
-    skipped: list[dict] = []
+    merged = Merged(rows=dict.fromkeys(TABLES, 0), shared={}, boxes=Counter(), skipped=[])
     for scene_name in scene_names:
         fragment = read_fragment(out, scene_name)
-        skipped.extend(fragment["skipped"])
-        if fragment["tables"].get("scene"):
-            splits.setdefault(fragment["split"], []).append(scene_name)
-        for name, rows in fragment["tables"].items():
-            if name not in shared:
-                tables[name].extend(rows)
-                continue
+        header = fragment.header
+        merged.skipped.extend(header["skipped"])
+        merged.boxes.update(header["boxes"])
+        if "scene" in fragment.texts:
+            splits.setdefault(header["split"], []).append(scene_name)
+        for name, text in fragment.texts.items():
+            texts[name].append(text[1:-1])
+        for name, rows in header["shared"].items():
             for row in rows:
                 previous = shared[name].setdefault(row["token"], row)
                 if previous != row:
                     raise UserError(f"{out / FRAGMENTS / (scene_name + '.json')}: {name} record {row['token']} "
                                     "differs from another scene's; convert all shards from the same source and "
                                     "program version")
-    for name in SHARED_TABLES:
-        tables[name] = list(shared[name].values())
-    if not tables["visibility"]:
-        tables["visibility"] = [dict(v) for v in VISIBILITY]
+        for name, count in header["tables"]:
+            merged.rows[name] += count
+    merged.shared = {name: list(shared[name].values()) for name in SHARED_TABLES}
+    if not merged.shared["visibility"]:
+        merged.shared["visibility"] = [dict(v) for v in VISIBILITY]
+    merged.rows.update({name: len(rows) for name, rows in merged.shared.items()})
     folder = out / version
-    for record in tables["map"]:
+    for record in merged.shared["map"]:
         atomic_write_bytes(out / record["filename"], map_png())
     for name in TABLES:
-        atomic_write_text(folder / f"{name}.json", dumps(tables[name]))
+        text = dumps(merged.shared[name]) if name in shared else "[" + ", ".join(texts[name]) + "]\n"
+        atomic_write_text(folder / f"{name}.json", text)
     atomic_write_text(folder / "splits.json", dumps({k: splits[k] for k in sorted(splits)}))
-    return tables, skipped
-
+    return merged

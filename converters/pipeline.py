@@ -1,15 +1,15 @@
 """Running a conversion: scene planning, sharding, resuming, workers, progress, merge and the report.
 
-A dataset module provides ``plan_scenes(source, subsample, skip_bad) -> [ScenePlan]`` (``name``, ``split``,
-``frames``; with ``skip_bad`` a scene whose sequence-level input is bad is planned with its ``error``) and
+A dataset module provides ``plan_scenes(source, subsample, options) -> [ScenePlan]`` (``name``, ``split``,
+``frames``; with ``--skip-bad`` a scene whose sequence-level input is bad is planned with its ``error``) and
 ``convert_scene(source, out, plan, options) -> SceneResult`` (``tables``, ``skipped``). With ``--skip-bad`` a bad
 frame is skipped by the dataset module, a bad scene or sequence here (listed with ``"frame": null`` in the report);
 without it either stops the run. Scenes are the unit of work:
-``--shard I/N`` (0 <= I < N) takes every N-th scene of the sorted plan starting at I; each finished scene is committed
-as a fragment (:mod:`converters.nuscenes_store`), so ``--resume`` skips it; the run that finds every fragment present
-merges them into the store and writes ``conversion_report.json``. Every run records its plan (dataset, version, all
-scene names, options) in ``OUT/.plan.json``, so shards converted into separate folders can be joined by
-:mod:`converters.merge_cli`.
+``--shard I/N`` (0 <= I < N) takes every N-th scene of the sorted plan starting at I; the worker that converts a
+scene commits it as a fragment (:mod:`converters.nuscenes_store`), so ``--resume`` skips it; the run that finds every
+fragment present merges them into the store and writes ``conversion_report.json``. Every run records its plan
+(dataset, version, all scene names, options) in ``OUT/.plan.json``, so shards converted into separate folders can be
+joined by :mod:`converters.merge_cli`.
 """
 from __future__ import annotations
 
@@ -25,8 +25,8 @@ from pathlib import Path
 from tqdm import tqdm
 
 from calibkit.cli_support import UserError, atomic_write_text
-from converters.nuscenes_store import FRAGMENTS, dumps, fragment_done, merge_fragments, write_fragment
-from converters.work import BadInput, SceneResult, read_json
+from converters.nuscenes_store import FRAGMENTS, Merged, dumps, fragment_done, merge_fragments, write_fragment
+from converters.work import BadInput, SceneResult, ScenePlan, read_json
 
 REPORT = "conversion_report.json"
 PLAN = ".plan.json"
@@ -74,18 +74,20 @@ def _remove_temporaries(out: Path) -> None:
             path.unlink(missing_ok=True)
 
 
-def _convert(job):
-    """Convert one scene; with ``--skip-bad`` a scene-level bad input (found while planning or converting) becomes
-    an empty fragment that lists it."""
+def _convert(job) -> ScenePlan:
+    """Convert one scene and commit its fragment; with ``--skip-bad`` a scene-level bad input (found while planning
+    or converting) becomes an empty fragment that lists it."""
     module_name, source, out, plan, options = job
     try:
         if plan.error:
             raise BadInput(plan.error)
-        return plan, importlib.import_module(module_name).convert_scene(source, out, plan, options)
+        result = importlib.import_module(module_name).convert_scene(source, out, plan, options)
     except BadInput as error:
         if not options.skip_bad:
             raise
-        return plan, SceneResult(tables={}, skipped=[{"scene": plan.name, "frame": None, "error": str(error)}])
+        result = SceneResult(tables={}, skipped=[{"scene": plan.name, "frame": None, "error": str(error)}])
+    write_fragment(out, plan.name, result.tables, plan.split, result.skipped)
+    return plan
 
 
 def convert(module, source: Path, out: Path, run: RunOptions, options) -> dict | None:
@@ -93,7 +95,7 @@ def convert(module, source: Path, out: Path, run: RunOptions, options) -> dict |
     _check_paths(source, out, run)
     out.mkdir(parents=True, exist_ok=True)
     _remove_temporaries(out)
-    plans = sorted(module.plan_scenes(source, run.subsample, options.skip_bad), key=lambda p: p.name)
+    plans = sorted(module.plan_scenes(source, run.subsample, options), key=lambda p: p.name)
     if not plans:
         raise UserError(f"{source}: nothing to convert (no frames in the dataset's split lists)")
     record_plan(out, {"dataset": module.DATASET, "version": run.version, "scenes": [p.name for p in plans],
@@ -106,8 +108,7 @@ def convert(module, source: Path, out: Path, run: RunOptions, options) -> dict |
     with tqdm(total=sum(len(p.frames) for p in todo), desc=module.DATASET, unit="frame",
               disable=not run.progress, file=sys.stderr) as bar, \
             (ProcessPoolExecutor(min(run.workers, len(jobs))) if parallel else contextlib.nullcontext()) as pool:
-        for plan, result in (pool.map(_convert, jobs) if parallel else map(_convert, jobs)):
-            write_fragment(out, plan.name, result.tables, plan.split, result.skipped)
+        for plan in (pool.map(_convert, jobs) if parallel else map(_convert, jobs)):
             bar.update(len(plan.frames))
     remaining = [p.name for p in plans if not fragment_done(out, p.name)]
     if remaining:
@@ -140,26 +141,24 @@ def read_plan(out: Path) -> dict:
 
 def finish(out: Path, dataset: str, version: str, scene_names: list[str]) -> dict:
     """Merge every scene fragment into the store, write and print ``conversion_report.json``."""
-    tables, skipped = merge_fragments(out, version, scene_names)
-    report = summary(tables, dataset, version, skipped)
+    report = summary(merge_fragments(out, version, scene_names), dataset, version)
     atomic_write_text(out / REPORT, json.dumps(report, indent=1, sort_keys=True) + "\n")
     print(format_summary(report))
     return report
 
 
-def summary(tables: dict, dataset: str, version: str, skipped: list[dict]) -> dict:
+def summary(merged: Merged, dataset: str, version: str) -> dict:
     """Machine-readable totals of a store: rows per table, samples per split, boxes per class, cameras."""
-    categories = {c["token"]: c["name"] for c in tables["category"]}
-    instance_class = {i["token"]: categories[i["category_token"]] for i in tables["instance"]}
-    scenes = {s["token"]: s["name"] for s in tables["scene"]}
-    channels = {s["token"]: s for s in tables["sensor"]}
-    boxes = Counter(instance_class[a["instance_token"]] for a in tables["sample_annotation"])
+    categories = {c["token"]: c["name"] for c in merged.shared["category"]}
+    boxes = Counter()
+    for category_token, count in merged.boxes.items():
+        boxes[categories[category_token]] += count
     return {"dataset": dataset, "version": version,
-            "tables": {name: len(rows) for name, rows in sorted(tables.items())},
-            "scenes": len(scenes), "samples": len(tables["sample"]),
+            "tables": dict(sorted(merged.rows.items())), "scenes": merged.rows["scene"],
+            "samples": merged.rows["sample"],
             "boxes_per_class": {name: boxes.get(name, 0) for name in sorted(categories.values())},
-            "cameras": sorted(s["channel"] for s in channels.values() if s["modality"] == "camera"),
-            "skipped": skipped}
+            "cameras": sorted(s["channel"] for s in merged.shared["sensor"] if s["modality"] == "camera"),
+            "skipped": merged.skipped}
 
 
 def format_summary(report: dict) -> str:

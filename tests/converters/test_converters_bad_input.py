@@ -99,6 +99,13 @@ def zero_label_size(path: Path) -> None:
     path.write_text(json.dumps(labels))
 
 
+def move_camera(path: Path) -> None:
+    """The camera rises 1 cm more every frame: it moves relative to the LiDAR."""
+    lines = path.read_text().splitlines(keepends=True)
+    path.write_text("".join(re.sub(r"z=([-.\d]+)", lambda m: f"z={float(m[1]) + 0.01 * i:.6f}", line)
+                            for i, line in enumerate(lines)))
+
+
 def pickle_only(path: Path) -> None:
     """The shipped layout: only metadata/dataset_indices.pkl (the converter must not unpickle it)."""
     path.with_suffix(".pkl").write_bytes(b"\x80\x04N.")
@@ -109,6 +116,8 @@ OTHER_CASES = {
     "fisheye3dod image without a pose": ("fisheye3dod", "*/*/fisheye_camera_left/sensor_metadata.txt", drop_first_line,
                                          "no pose of frame"),
     "fisheye3dod truncated scan": ("fisheye3dod", "*/*/lidar/*.bin", truncate, "truncated scan"),
+    "fisheye3dod moving camera": ("fisheye3dod", "*/*/fisheye_camera_rear/sensor_metadata.txt", move_camera,
+                                  "the camera moved relative to the LiDAR"),
     "fisheye3dod corrupt label": ("fisheye3dod", "*/*/label_3d/*.json", lambda p: p.write_text("[{"), "corrupt JSON"),
     "fisheye3dod non-positive size": ("fisheye3dod", "*/*/label_3d/*.json", zero_label_size, "non-positive box size"),
     "dur360bev mismatched timestamps": ("dur360bev", "oxts/timestamps.txt", drop_last_line,

@@ -1,4 +1,5 @@
-"""The fast point-in-box count equals a brute-force count of every point against every box; tokens equal uuid5."""
+"""The fast point-in-box count equals a brute-force count of every point against every box; box transforms map the
+unit cube onto the box; tokens equal uuid5."""
 from __future__ import annotations
 
 import uuid
@@ -7,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from converters.boxes import count_points_in_boxes
+from converters.boxes import box_parameters, box_transforms, count_points_in_boxes
 from converters.nuscenes_store import TOKEN_NAMESPACE, token
 
 
@@ -52,6 +53,30 @@ def test_boxes_outside_the_scan_and_empty_inputs():
     assert counts[0] == 0 and counts[1] == 500
     assert count_points_in_boxes(np.zeros((0, 3)), transforms).tolist() == [0] * 5
     assert count_points_in_boxes(points, np.zeros((0, 4, 4))).shape == (0,)
+
+
+def test_points_on_cell_edges_and_box_faces():
+    """Points exactly on grid-cell edges and on box faces (boundary included) of axis-aligned boxes."""
+    grid = np.stack(np.meshgrid(np.arange(-4.0, 4.01, 0.5), np.arange(-4.0, 4.01, 0.5), [0.0, 1.0]), -1)
+    points = grid.reshape(-1, 3)
+    transforms = box_transforms([[0.0, 0.0, 0.5, 2.0, 3.0, 1.0, 0.0], [1.5, -1.0, 0.0, 1.0, 1.0, 2.0, 0.0]])
+    for cell in (0.5, 1.0, 2.0):
+        np.testing.assert_array_equal(count_points_in_boxes(points, transforms, cell), brute_force(points, transforms))
+    assert count_points_in_boxes(points, transforms, 1.0).tolist() == [5 * 7 * 2, 3 * 3 * 2]
+
+
+def test_box_transforms_map_the_unit_cube_onto_the_box():
+    rng = np.random.default_rng(8)
+    boxes = np.column_stack([rng.uniform(-50, 50, (20, 3)), rng.uniform(0.2, 10, (20, 3)),
+                             rng.uniform(-np.pi, np.pi, 20)])
+    for box, transform in zip(boxes, box_transforms(boxes)):
+        corner = transform @ [0.5, 0.5, 0.5, 1.0]
+        c, s = np.cos(box[6]), np.sin(box[6])
+        expected = box[:3] + np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]) @ (box[3:6] / 2)
+        np.testing.assert_allclose(corner[:3], expected, atol=1e-12)
+        centre, size, yaw = box_parameters(transform)
+        np.testing.assert_allclose([*centre, *size, yaw], box, atol=1e-12)
+    assert box_transforms(np.zeros((0, 7))).shape == (0, 4, 4)
 
 
 def test_tokens_are_uuid5_of_the_keys():
