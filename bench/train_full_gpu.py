@@ -51,21 +51,26 @@ def synthetic_batch(config, batch_size: int, points: int, boxes: int, device):
     return batch.to(device)
 
 
-def measure(name: str, args, device) -> dict:
+def measure(name: str, args, device, size: str = "full") -> dict:
+    """Median step time of ``name`` at ``size`` on ``device``; AMP and peak memory on CUDA only (the tests run a
+    tiny size on the CPU)."""
     from fusion.configs import build_config
     from fusion.models.detector import Detector, count_parameters
 
-    config = build_config(name, "kitti360", "full")
+    config = build_config(name, "kitti360", size)
     model = Detector(config).to(device).train()
     optimizer = torch.optim.AdamW(model.parameters(), lr=1e-4, weight_decay=0.01, foreach=True)
-    scaler = torch.amp.GradScaler("cuda")
+    cuda = device.type == "cuda"
+    scaler = torch.amp.GradScaler(device.type, enabled=cuda)
     batch = synthetic_batch(config, args.batch_size, args.points, 20, device)
-    torch.cuda.reset_peak_memory_stats(device)
+    if cuda:
+        torch.cuda.reset_peak_memory_stats(device)
     times = []
     for step in range(args.warmup + args.steps):
-        torch.cuda.synchronize(device)
+        if cuda:
+            torch.cuda.synchronize(device)
         started = time.perf_counter()
-        with torch.autocast("cuda", dtype=torch.float16):
+        with torch.autocast(device.type, dtype=torch.float16, enabled=cuda):
             losses = model(batch)
         optimizer.zero_grad(set_to_none=True)
         scaler.scale(losses["total"]).backward()
@@ -73,24 +78,30 @@ def measure(name: str, args, device) -> dict:
         torch.nn.utils.clip_grad_norm_(model.parameters(), 35.0)
         scaler.step(optimizer)
         scaler.update()
-        torch.cuda.synchronize(device)
+        if cuda:
+            torch.cuda.synchronize(device)
         if step >= args.warmup:
             times.append(time.perf_counter() - started)
     seconds = sorted(times)[len(times) // 2]
+    peak = torch.cuda.max_memory_allocated(device) / 2**30 if cuda else math.nan
     return {"model": name, "parameters": count_parameters(model), "s/step": seconds,
-            "samples/s": args.batch_size / seconds, "peak GiB": torch.cuda.max_memory_allocated(device) / 2**30,
-            "loss": float(losses["total"].detach())}
+            "samples/s": args.batch_size / seconds, "peak GiB": peak, "loss": float(losses["total"].detach())}
 
 
-def main() -> int:
+def arguments(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--batch-size", type=int, default=4)
     parser.add_argument("--steps", type=int, default=20)
     parser.add_argument("--warmup", type=int, default=5)
     parser.add_argument("--points", type=int, default=110_000)
-    args = parser.parse_args()
+    return parser.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    args = arguments(argv)
     if not torch.cuda.is_available():
-        print("train_full_gpu: error: needs a CUDA device", file=sys.stderr)
+        print("train_full_gpu: error: needs a CUDA device (torch.cuda.is_available() is False); the CPU sizes are "
+              "measured by bench/train_small.py", file=sys.stderr)
         return 2
     device = torch.device("cuda")
     print(f"device: {torch.cuda.get_device_name(device)}; spconv importable: "

@@ -4,12 +4,14 @@ way on the same store, evaluated with the eval package: mAP, NDS, NDS_-v and per
 The paper's orderings are printed as ratios measured in this run: fusion / LiDAR-only (GA-HF over CenterPoint) and
 polar / Cartesian (DAP-BEVDet over BEVDet). Whatever they come out as is what is reported.
 
-    python bench/train_small.py --data STORE [--train-split kitti360_train] [--val-split kitti360_val]
+    python bench/train_small.py [--data STORE] [--train-split kitti360_train] [--val-split kitti360_val]
         [--size small] [--steps 200] [--batch-size 2] [--out bench-output/train_small]
 
-The size's training recipe (``fusion.configs.TRAINING``) sets the learning rate and warm-up. Single-thread step
-times on the small size are about 1.0 s (GA-HF) and 0.55 s (CenterPoint), so the default 200 steps of the four models
-take roughly 10 minutes on 2 free cores.
+Without ``--data`` it synthesises the demo's KITTI-360 replica (40 frames at half scale, seed 0: one 20-frame scene
+for training, one for validation) and converts it to OUT/store, reused by later runs. The size's training recipe
+(``fusion.configs.TRAINING``) sets the learning rate, warm-up and image rotation. Single-thread step times on the
+small size are about 1.0 s (GA-HF) and 0.55 s (CenterPoint), so the default 200 steps of the four models take
+roughly 10 minutes on 2 free cores.
 """
 from __future__ import annotations
 
@@ -31,6 +33,24 @@ def free_cores() -> int:
     return max(1, min(cores, cores - int(os.getloadavg()[0] + 0.5)))
 
 
+def replica_store(out: Path) -> Path:
+    """OUT/store: the demo's KITTI-360 replica converted to a store (built once, then reused)."""
+    import shutil
+
+    from converters.cli import main as convertkit
+
+    store = out / "store"
+    if not (store / "v1.0-kitti360" / "splits.json").is_file():
+        shutil.rmtree(store, ignore_errors=True)
+        replica = out / "replica"
+        for argv in (["synth", "kitti360", str(replica), "--frames", "40", "--seed", "0", "--scale", "0.5", "--quiet"],
+                     ["kitti360", str(replica), str(store), "--quiet"]):
+            if convertkit(argv):
+                raise SystemExit(f"train_small: error: convertkit {' '.join(argv[:2])} failed")
+        shutil.rmtree(replica)
+    return store
+
+
 def run(name: str, args) -> dict:
     from fusion.configs import TRAINING, build_config
     from fusion.data.dataset import Augmentation, StoreDataset
@@ -38,8 +58,9 @@ def run(name: str, args) -> dict:
     from fusion.training.loop import TrainOptions, train
 
     config = build_config(name, args.dataset, args.size)
-    dataset = StoreDataset(args.data, args.train_split, config, augment=Augmentation())
     recipe = TRAINING[args.size]
+    rotation = recipe["image_rotation"] if args.image_rotation is None else math.radians(args.image_rotation)
+    dataset = StoreDataset(args.data, args.train_split, config, augment=Augmentation(image_rotation=rotation))
     options = TrainOptions(total_steps=args.steps, batch_size=args.batch_size,
                            lr=recipe["lr"] if args.lr is None else args.lr,
                            warmup_steps=min(recipe["warmup_steps"], args.steps // 5), checkpoint_every=args.steps,
@@ -59,7 +80,7 @@ def run(name: str, args) -> dict:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--data", required=True, help="nuScenes-format KITTI-360 replica store")
+    parser.add_argument("--data", help="nuScenes-format KITTI-360 replica store (default: synthesise one)")
     parser.add_argument("--dataset", default="kitti360")
     parser.add_argument("--train-split", default="kitti360_train")
     parser.add_argument("--val-split", default="kitti360_val")
@@ -67,9 +88,13 @@ def main() -> int:
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--batch-size", type=int, default=2)
     parser.add_argument("--lr", type=float, help="peak learning rate (default: the size's recipe)")
+    parser.add_argument("--image-rotation", type=float, help="largest image turn in degrees (default: the size's "
+                                                             "recipe)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="bench-output/train_small")
     args = parser.parse_args()
+    if args.data is None:
+        args.data = replica_store(Path(args.out))
     if not Path(args.data).is_dir():
         print(f"train_small: error: {args.data}: store directory not found", file=sys.stderr)
         return 2

@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 
@@ -52,8 +53,11 @@ def _parser() -> ArgumentParser:
     train.add_argument("--validate-every", type=int, default=0, help="steps between validations (0 = never)")
     train.add_argument("--precise-bn", type=int, help="batches for re-estimating BN statistics at the end "
                                                       "(default: the size's recipe, 0 for full)")
-    train.add_argument("--sync-bn", action="store_true", help="SyncBatchNorm across torchrun processes (CUDA)")
+    train.add_argument("--sync-bn", action="store_true", help="SyncBatchNorm across torchrun processes "
+                                                                 "(CUDA only)")
     train.add_argument("--no-augment", action="store_true")
+    train.add_argument("--image-rotation", type=float, help="largest in-plane image turn in degrees (default: the "
+                                                            "size's recipe, 5.4 for full, 0 for tiny and small)")
     train.add_argument("--workers", type=int, default=0)
     train.add_argument("--seed", type=int, default=0)
     train.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
@@ -174,8 +178,13 @@ def _train(args) -> int:
     build_model(config, args.config)  # reject a bad config before any data is read
     if args.device == "cuda" and not torch.cuda.is_available():
         raise UserError("--device cuda: no CUDA device is available")
+    if args.sync_bn and args.device != "cuda":
+        raise UserError("--sync-bn: torch's SyncBatchNorm runs on CUDA devices only; train on the CPU without it")
     split = args.split or f"{config.dataset}_train"
-    dataset = _store_dataset(args.data, split, config, None if args.no_augment else Augmentation())
+    recipe = TRAINING[config.size]
+    rotation = recipe["image_rotation"] if args.image_rotation is None else math.radians(args.image_rotation)
+    augment = None if args.no_augment else Augmentation(image_rotation=rotation)
+    dataset = _store_dataset(args.data, split, config, augment)
     validation = None
     val_split = args.val_split or f"{config.dataset}_val"
     try:
@@ -183,9 +192,12 @@ def _train(args) -> int:
     except UserError:
         if args.val_split:
             raise
+    processes = int(os.environ.get("WORLD_SIZE", "1"))
+    if len(dataset) < args.batch_size * processes:
+        raise UserError(f"--batch-size: split {split!r} has {len(dataset)} frames, fewer than one batch of "
+                        f"{args.batch_size} x {processes} process(es)")
     device = _distributed(args.device)
-    steps = args.max_steps or args.epochs * max(1, len(dataset) // args.batch_size)
-    recipe = TRAINING[config.size]
+    steps = args.max_steps or args.epochs * max(1, len(dataset) // (args.batch_size * processes))
     options = TrainOptions(total_steps=steps, batch_size=args.batch_size,
                            lr=recipe["lr"] if args.lr is None else args.lr, weight_decay=args.weight_decay,
                            warmup_steps=recipe["warmup_steps"] if args.warmup_steps is None else args.warmup_steps,
@@ -202,14 +214,16 @@ def _train(args) -> int:
         result = evaluate_submission(submission, args.data, val_split, config.dataset)
         return {"mAP": result.mean_ap, "NDS": result.nd_score, **result.nds_variants}
 
+    rank = torch.distributed.get_rank() if torch.distributed.is_initialized() else 0
     try:
         result = train(config, dataset, args.out, options, resume=args.resume,
                        validate=validate if validation is not None else None)
     finally:
         if torch.distributed.is_initialized():
             torch.distributed.destroy_process_group()
-    last = result["history"][-1] if result["history"] else {}
-    print(f"step {result['step']}/{steps}  loss {last.get('loss/total', float('nan')):.4f}  -> {args.out}")
+    if rank == 0:  # the one process that wrote the run folder reports it
+        last = result["history"][-1] if result["history"] else {}
+        print(f"step {result['step']}/{steps}  loss {last.get('loss/total', float('nan')):.4f}  -> {args.out}")
     return 0
 
 

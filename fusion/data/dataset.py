@@ -7,8 +7,9 @@ is shifted by the window's origin and the table is built on the source image, wh
 
 Training augmentation: one ego-frame similarity ``A`` (flip y, rotate about z, scale) applied to the points, the
 boxes *and* every camera-to-ego transform, so that lifted camera features land where the augmented LiDAR and boxes
-are; per image, a random zoom and shift of the crop window and a horizontal flip (image and ray table flipped
-together, so every feature pixel keeps the ray of the pixels it sees), and a colour jitter. No image rotation.
+are; per image, a random zoom and shift of the crop window, a horizontal flip and a turn about the image centre
+(one pixel affine resamples the image and gives each feature pixel the ray of the source pixel it now shows,
+:mod:`fusion.geometry.image_warp`), and a colour jitter.
 """
 from __future__ import annotations
 
@@ -24,15 +25,16 @@ from fusion.batch import Sample
 from fusion.config import DetectorConfig
 from fusion.data.poses import boxes_to_ego
 from fusion.data.store import StoreError, StoreIndex, calibkit_camera
-from fusion.geometry.rays import feature_ray_table, pinhole_approximation
+from fusion.geometry.image_warp import flip_rotate, warp_image
+from fusion.geometry.rays import feature_ray_table, pinhole_approximation, warped_feature_rays
 from fusion.models.image_backbone import ImageBackbone
 from fusion.training.loop import FrameDataset
 
 
 @dataclass(frozen=True)
 class Augmentation:
-    """Ranges of the random BEV similarity, the image window's zoom / shift / flip and the colour jitter (training
-    only)."""
+    """Ranges of the random BEV similarity, the image window's zoom / shift / flip / turn (``image_rotation``: the
+    largest turn in radians; 0 draws none) and the colour jitter (training only)."""
 
     max_rotation: float = math.pi / 4
     scale: tuple[float, float] = (0.95, 1.05)
@@ -42,6 +44,7 @@ class Augmentation:
     image_zoom: tuple[float, float] = (1.0, 1.2)
     image_shift: float = 0.05
     image_flip: bool = True
+    image_rotation: float = 0.0
 
 
 def band_crop(width: int, height: int, input_size: tuple[int, int], centre: float) -> tuple[int, int, int, int]:
@@ -181,21 +184,27 @@ class StoreDataset(FrameDataset):
                                      f"is {record.window[2]}x{record.window[3]}")
                 source_size, (dx, dy) = record.source_size, record.window[:2]
             crop = band_crop(width, height, cam.input_size, self.band_centre)
-            flip = False
+            warp = None
             if self.augment:
                 crop = augment_window(rng, crop, width, height, self.augment)
                 flip = self.augment.image_flip and rng.random() < 0.5
+                limit = self.augment.image_rotation
+                warp = flip_rotate(cam.input_size, flip, rng.uniform(-limit, limit) if limit else 0.0)
             x0, y0, w, h = crop
             patch = cv2.resize(image[y0:y0 + h, x0:x0 + w], cam.input_size, interpolation=cv2.INTER_AREA)
             patch = cv2.cvtColor(patch, cv2.COLOR_BGR2RGB).astype(np.float32) / 255.0
-            if self.augment:
+            source_crop = (x0 + dx, y0 + dy, w, h)
+            if warp is None:
+                table, mask = feature_ray_table(self._camera(record), source_size, source_crop, cam.input_size,
+                                                ImageBackbone.stride)
+            else:
                 contrast = 1 + rng.uniform(-self.augment.contrast, self.augment.contrast)
                 brightness = rng.uniform(-self.augment.brightness, self.augment.brightness)
                 patch = np.clip((patch - 0.5) * contrast + 0.5 + brightness, 0.0, 1.0)
-            table, mask = feature_ray_table(self._camera(record), source_size, (x0 + dx, y0 + dy, w, h),
-                                            cam.input_size, ImageBackbone.stride, disk_cache=not self.augment)
-            if flip:  # mirrored columns: feature column j now sees what column w - 1 - j saw
-                patch, table, mask = np.ascontiguousarray(patch[:, ::-1]), table.flip(1), mask.flip(1)
+                if not np.array_equal(warp, np.eye(3)):
+                    patch = warp_image(patch, warp)
+                table, mask = warped_feature_rays(self._camera(record), source_size, source_crop, cam.input_size,
+                                                  ImageBackbone.stride, warp)
             images.append(torch.from_numpy(patch).permute(2, 0, 1))
             rays.append(table)
             valid.append(mask)

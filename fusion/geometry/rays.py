@@ -20,7 +20,7 @@ def feature_size(input_size: tuple[int, int], stride: int) -> tuple[int, int]:
 
 
 def feature_ray_table(camera, image_size: tuple[int, int], crop, input_size: tuple[int, int],
-                      stride: int, disk_cache: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+                      stride: int) -> tuple[torch.Tensor, torch.Tensor]:
     """Unit rays of the feature pixels of one camera.
 
     Args:
@@ -29,7 +29,6 @@ def feature_ray_table(camera, image_size: tuple[int, int], crop, input_size: tup
         crop: ``(x0, y0, w, h)`` cut from the raw image, or None.
         input_size: ``(w, h)`` the crop was resized to (the network input).
         stride: feature stride of the image backbone.
-        disk_cache: keep the table in calibkit's disk cache too (off for the random crops of augmentation).
 
     Returns:
         rays ``[h/stride, w/stride, 3]`` float32 unit rays in the camera frame (x right, y down, z forward) and
@@ -38,10 +37,42 @@ def feature_ray_table(camera, image_size: tuple[int, int], crop, input_size: tup
     import calibkit
 
     table = calibkit.ray_table(camera, image_size=tuple(image_size), crop=None if crop is None else tuple(crop),
-                               resize=feature_size(input_size, stride), cache_dir=None if disk_cache else False)
+                               resize=feature_size(input_size, stride))
     rays = torch.tensor(np.asarray(table.rays, dtype=np.float32))  # a copy: calibkit's tables are read-only
     valid = torch.tensor(np.asarray(table.valid, dtype=bool))
     return rays, valid
+
+
+def warped_feature_rays(camera, image_size: tuple[int, int], crop, input_size: tuple[int, int], stride: int,
+                        warp: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+    """Unit rays of the feature pixels of a network input that was warped after its crop and resize.
+
+    Feature pixel ``(j, i)`` has its centre at input pixel ``p = ((j + 0.5)*stride - 0.5, (i + 0.5)*stride - 0.5)``
+    of the warped image, which shows pixel ``warp @ (p, 1)`` of the un-warped input; calibkit's crop/resize rule
+    (affine per axis) takes that to the raw image, and the camera's own ``unproject`` gives the ray.
+
+    Args:
+        camera, image_size, crop, input_size, stride: as :func:`feature_ray_table`.
+        warp: ``[3, 3]`` output -> input pixel affine (:func:`fusion.geometry.image_warp.flip_rotate`).
+
+    Returns:
+        rays ``[h/stride, w/stride, 3]`` float32 and valid ``[h/stride, w/stride]`` bool; a feature pixel whose centre
+        comes from outside the un-warped input (the black corners of a rotation) is invalid.
+    """
+    from calibkit.raytable import source_pixel_grid
+
+    width, height = input_size
+    columns, rows = feature_size(input_size, stride)
+    u, v = source_pixel_grid(camera.size, image_size, None if crop is None else tuple(crop), tuple(input_size))
+    j, i = np.meshgrid(np.arange(columns), np.arange(rows))
+    centres = np.stack([(j + 0.5) * stride - 0.5, (i + 0.5) * stride - 0.5, np.ones(j.shape)], -1)
+    q = centres @ np.asarray(warp, dtype=np.float64).T
+    inside = (q[..., 0] >= -0.5) & (q[..., 0] <= width - 0.5) & (q[..., 1] >= -0.5) & (q[..., 1] <= height - 0.5)
+    source = np.stack([u[0, 0] + q[..., 0] * (u[0, -1] - u[0, 0]) / (width - 1),
+                       v[0, 0] + q[..., 1] * (v[-1, 0] - v[0, 0]) / (height - 1)], -1)
+    rays, valid = camera.unproject(source)
+    return (torch.tensor(np.asarray(rays, dtype=np.float32)),
+            torch.tensor(np.asarray(valid, dtype=bool) & inside))
 
 
 def pinhole_approximation(camera):

@@ -1,5 +1,8 @@
 """Image augmentation keeps the ray tables true: a box corner drawn into the source image is found, in the augmented
 network input, exactly where the augmented sample's ray table says that corner's ray is."""
+import math
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import pytest
@@ -82,13 +85,16 @@ def marker_centre(image: torch.Tensor) -> tuple[float, float] | None:
     return float((weight * cols).sum() / weight.sum()), float((weight * rows).sum() / weight.sum())
 
 
-def test_augmented_box_corners_land_on_their_rays(marked_store):
+@pytest.mark.parametrize("rotation", [0.0, math.radians(20)])
+def test_augmented_box_corners_land_on_their_rays(marked_store, rotation):
     root, config = marked_store
     plain = StoreDataset(root, "toy_all", config).load(1, seed=0)
-    augmented_set = StoreDataset(root, "toy_all", config, augment=IMAGE_ONLY)
-    checked, flipped, stale_errors = 0, 0, []
+    augmented_set = StoreDataset(root, "toy_all", config, augment=replace(IMAGE_ONLY, image_rotation=rotation))
+    unturned_set = StoreDataset(root, "toy_all", config, augment=IMAGE_ONLY)
+    checked, flipped, stale_errors, turns = 0, 0, [], []
     for seed in range(12):
         sample = augmented_set.load(1, seed=seed)
+        unturned = unturned_set.load(1, seed=seed)  # the same window and flip, not turned
         corners = np.concatenate([box_corners(b) for b in sample.boxes.double().numpy()])
         for n in range(2):
             found = marker_centre(sample.images[n])
@@ -99,10 +105,12 @@ def test_augmented_box_corners_land_on_their_rays(marked_store):
             assert error < 1.0, f"seed {seed} camera {n}: marker {error:.2f} deg from the nearest corner ray"
             stale_errors.append(angle_deg(ray_at(plain.rays[n].double().numpy(), *found), directions))
             flipped += bool(sample.rays[n][:, -1, 0].mean() < sample.rays[n][:, 0, 0].mean())  # x points left
+            turns.append(marker_centre(unturned.images[n]) != found)
             checked += 1
     assert checked >= 16  # most windows keep the marker
     assert flipped >= 1  # flips happened ...
     assert max(stale_errors) > 5.0  # ... and the un-augmented table would have put the corners elsewhere
+    assert any(turns) == (rotation > 0)  # the turn moved the marker (and the rays followed it)
 
 
 def test_validation_samples_are_not_image_augmented(marked_store):

@@ -92,6 +92,14 @@ def test_unknown_split_names_the_file_and_field(tmp_path, capsys):
     assert "splits.json" in err and "'toy_z'" in err
 
 
+def test_batch_larger_than_the_split_is_a_user_error(tmp_path, capsys):
+    write_store(tmp_path, scenes=(("toy_a", 2),))
+    assert main(["train", "--config", "centerpoint", "--dataset", "kitti360", "--size", "tiny", "--data",
+                 str(tmp_path), "--out", str(tmp_path / "run"), "--split", "toy_a", "--batch-size", "3"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("fusionkit: error: --batch-size:") and "2 frames" in err
+
+
 def test_missing_image_during_test_is_a_user_error(tmp_path, capsys, trained):
     _, store, checkpoint = trained
     broken = tmp_path / "store"
