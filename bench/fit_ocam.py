@@ -1,11 +1,13 @@
 """fit-ocam end to end on 20 dual-fisheye 1280x640 board renders (Dur360BEV's 203° lenses).
 
-Prints the detection and optimisation times and, per lens, the held-out RMS of our OCam fit against
+Prints the detection and optimisation (fit, model-based corner refinement, refits) times, wall-clock and CPU
+(the CPU time is the robust figure on a shared machine), and, per lens, the held-out RMS of our OCam fit against
 ``cv2.omnidir.calibrate`` on the same corners (2/3 of the views train, 1/3 held out; each held-out view gets only
 its pose fitted), with the ratio, the true lens's held-out RMS on the same corners (the noise floor), the
 principal-point error with its 1-sigma from the fit's covariance and the largest ray error up to 101.5° (after
-the best roll about the axis).  BLAS runs single-threaded (multi-threaded OpenBLAS spins badly on a shared
-2-core machine and then dominates the optimisation time).  Usage: ``.venv/bin/python bench/fit_ocam.py [--views 20]
+the best roll about the axis), and the OCam order chosen as ``calibkit fit-ocam`` does without ``--order``.
+BLAS runs single-threaded (multi-threaded OpenBLAS spins badly on a shared 2-core machine and then dominates the
+optimisation time).  Usage: ``.venv/bin/python bench/fit_ocam.py [--views 20]
 [--work DIR]``.
 """
 from __future__ import annotations
@@ -49,17 +51,19 @@ def main() -> None:
         print(f"rendered {args.views} dual-fisheye views in {time.perf_counter() - start:.1f} s (not timed below)")
     board = board_points(PATTERN, SQUARE)
     files = sorted(images.glob("view_*.png"))
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     detections, size = detect_all(files, PATTERN, dual=True, fov_deg=FOV, progress=False)
-    detection_s = time.perf_counter() - start
-    start = time.perf_counter()
-    results = {lens: fit_lens(lens, "ocam", found, board, size, 4, FOV) for lens, found in detections.items()}
-    fit_s = time.perf_counter() - start
-    print(f"end to end: {detection_s + fit_s:.1f} s = detection {detection_s:.1f} s + optimisation {fit_s:.1f} s "
-          f"({len(files)} frames of 1280x640, target <= 30 s)")
+    detection_s, detection_cpu = time.perf_counter() - start, time.process_time() - cpu
+    start, cpu = time.perf_counter(), time.process_time()
+    results = {lens: fit_lens(lens, "ocam", found, board, PATTERN, size, None, FOV)
+               for lens, found in detections.items()}
+    fit_s, fit_cpu = time.perf_counter() - start, time.process_time() - cpu
+    print(f"end to end: {detection_s + fit_s:.1f} s = detection {detection_s:.1f} s + optimisation and corner "
+          f"refinement {fit_s:.1f} s ({len(files)} frames of 1280x640, target <= 30 s); CPU time "
+          f"{detection_cpu:.1f} s + {fit_cpu:.1f} s")
     truth = calibkit.load_camera(work / "lens.json")
     print(f"{'lens':6} {'views':>5} {'train RMS':>10} {'held-out ours':>14} {'omnidir':>8} {'ratio':>6} "
-          f"{'true lens':>9} {'ours/true':>9} {'pp err px':>9} {'pp std':>6} {'ray err deg':>11}")
+          f"{'true lens':>9} {'ours/true':>9} {'pp err px':>9} {'pp std':>6} {'ray err deg':>11} {'order':>5}")
     for lens, result in results.items():
         pixels = result.pixels
         split = max(3, int(round(len(pixels) * 2 / 3)))
@@ -67,7 +71,7 @@ def main() -> None:
         if len(held) == 0:
             print(f"{lens:6} {len(pixels):5d} too few views for a held-out split")
             continue
-        ours = fit_ocam(board, train, *size)
+        ours = fit_ocam(board, train, *size, order=result.order)
         reference, _, _ = omnidir_calibrate(board, train, *size)
         ours_held = held_out_rms(ours.camera, board, held)
         reference_held = held_out_rms(reference, board, held) if reference is not None else float("nan")
@@ -77,7 +81,8 @@ def main() -> None:
         std = dict(zip(result.parameter_names, result.parameter_std))
         print(f"{lens:6} {len(pixels):5d} {result.rms_px:10.4f} {ours_held:14.4f} {reference_held:8.4f} "
               f"{ours_held / reference_held:6.3f} {floor:9.4f} {ours_held / floor:9.3f} "
-              f"{np.linalg.norm(centre - true_centre):9.3f} {np.hypot(std['xc'], std['yc']):6.3f} {max_ray_error_deg(truth, result.camera, FOV):11.4f}")
+              f"{np.linalg.norm(centre - true_centre):9.3f} {np.hypot(std['xc'], std['yc']):6.3f} "
+              f"{max_ray_error_deg(truth, result.camera, FOV):11.4f} {result.order:5d}")
 
 
 def max_ray_error_deg(truth, fitted, fov_deg) -> float:

@@ -22,14 +22,16 @@ def _fit(model: str):
             raise UserError(f"--square must be positive, got {args.square}")
         if not 90 < args.fov < 360:
             raise UserError(f"--fov must lie between 90 and 360 degrees, got {args.fov}")
-        if not 2 <= args.order <= 12:
+        if args.order is not None and not 2 <= args.order <= 12:
             raise UserError(f"--order must lie between 2 and 12, got {args.order}")
         results = run(args.paths, _pattern(args.pattern), args.square, model=model, dual=args.dual_fisheye,
                       fov_deg=args.fov, order=args.order, out=Path(args.out))
         for result in results:
             state = "" if result.converged else " (DID NOT CONVERGE)"
             skipped = ", ".join(f"{f.name}: {r}" for f, r in result.rejected) or "none"
-            print(f"{result.name}: {len(result.files)} views, RMS {result.rms_px:.4f} px{state}; skipped: {skipped}")
+            order = "" if result.order is None else f", order {result.order}"
+            print(f"{result.name}: {len(result.files)} views{order}, RMS {result.rms_px:.4f} px{state}; "
+                  f"skipped: {skipped}")
         print(f"wrote {args.out}/report.html")
     return handler
 
@@ -47,5 +49,6 @@ def add_commands(subparsers) -> None:
                          help="Dur360BEV-style 2:1 frames: two lenses, each half stored rotated by 90 deg")
         sub.add_argument("--fov", type=float, default=200.0,
                          help="nominal full field of view in degrees (fallback detection, inverse polynomial range)")
-        sub.add_argument("--order", type=int, default=4, help="OCam taylor order (default 4)")
+        sub.add_argument("--order", type=int, help="OCam taylor order (default: chosen per lens from 3-6 by the "
+                                                   "Bayesian information criterion on the refined corners)")
         sub.add_argument("--out", required=True, help="output folder")

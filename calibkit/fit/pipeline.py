@@ -14,6 +14,8 @@ from tqdm import tqdm
 
 import calibkit
 from calibkit.cli_support import UserError, atomic_write_text
+from calibkit.errors import CalibrationError
+from calibkit.fit.corner_refine import refine_corners
 from calibkit.fit.corners import board_points, detect_corners
 from calibkit.fit.images import collect_images, read_grey
 from calibkit.fit.dual import BACK_TO_BACK, LENSES, rig_from_shared_views, split_dual
@@ -24,6 +26,9 @@ from calibkit.fit.report import write_report
 OCAM_TO_OPENCV = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # native OCam axes -> OpenCV
 OUTLIER_VIEW_FACTOR = 3.0  # a view whose RMS exceeds this multiple of the median is reported
 OUTLIER_CORNER_SIGMAS = 5.0
+REFINE_PASSES = 2  # model-based corner refinement followed by a refit, after the fit on cv2.cornerSubPix corners
+DEFAULT_ORDER = 4  # OCam taylor order of the fits that drive the corner refinement
+ORDER_CHOICES = (3, 4, 5, 6)  # taylor orders compared when none is given
 
 
 @dataclasses.dataclass
@@ -40,6 +45,7 @@ class LensResult:
     converged: bool
     rejected: list  # (file, reason) of the images without a usable board
     methods: list  # detection method of each used view
+    order: int | None = None  # OCam taylor order (None for MEI)
 
     @property
     def outlier_views(self) -> list:
@@ -78,28 +84,65 @@ def _ocam_residuals(fit, board, pixels):
     return uv - pixels
 
 
-def fit_lens(name, model, detections, board, size, order, fov_deg) -> LensResult:
-    """Fit ``model`` ("ocam" or "mei") to the accepted detections of one lens."""
+def _fit_model(model, board, pixels, size, order):
+    """(fit, camera, residuals (V, M, 2)) of ``model`` on corners ``pixels`` (V, M, 2)."""
+    if model == "ocam":
+        fit = fit_ocam(board, pixels, *size, order=order)
+        return fit, fit.camera, _ocam_residuals(fit, board, pixels)
+    fit = fit_mei(board, pixels, *size)
+    return fit, fit.camera, fit.residuals
+
+
+def _lens_image(path, name: str) -> np.ndarray:
+    grey = read_grey(path)
+    return grey if name == "camera" else split_dual(grey)[name]
+
+
+def choose_order(board, pixels, size) -> int:
+    """The OCam taylor order of ``ORDER_CHOICES`` with the lowest Bayesian information criterion
+    ``N ln(RSS / N) + k ln N`` on corners ``pixels`` (V, M, 2) (N residual components, k parameters)."""
+    scores = {}
+    for order in ORDER_CHOICES:
+        try:
+            fit = fit_ocam(board, pixels, *size, order=order)
+        except CalibrationError:
+            continue
+        count = pixels.size
+        parameters = len(fit.parameter_names) + 6 * len(pixels)
+        scores[order] = count * np.log(fit.rms_px ** 2 / 2) + parameters * np.log(count)
+    if not scores:
+        raise CalibrationError(f"corners: no OCam order of {ORDER_CHOICES} gives a valid lens")
+    return min(scores, key=scores.get)
+
+
+def fit_lens(name, model, detections, board, pattern, size, order, fov_deg) -> LensResult:
+    """Fit ``model`` ("ocam" or "mei") to the accepted detections of one lens, refining the corners on the
+    fitted model (:mod:`calibkit.fit.corner_refine`) and refitting ``REFINE_PASSES`` times; ``order`` None picks
+    the OCam order by :func:`choose_order` on the refined corners."""
     used = [(path, d) for path, d in detections if d.corners is not None]
     rejected = [(path, d.reason) for path, d in detections if d.corners is None]
     if len(used) < MIN_VIEWS:
         raise UserError(f"{name}: {len(used)} usable board views found in {len(detections)} images, at least "
                         f"{MIN_VIEWS} are needed")
     pixels = np.array([d.corners for _, d in used])
-    width, height = size
+    working = order or DEFAULT_ORDER
+    fit, camera, residuals = _fit_model(model, board, pixels, size, working)
+    images = [_lens_image(path, name) for path, _ in used]
+    for _ in range(REFINE_PASSES):
+        pixels = np.array([refine_corners(image, view, pattern, camera) for image, view in zip(images, pixels)])
+        fit, camera, residuals = _fit_model(model, board, pixels, size, working)
     if model == "ocam":
-        fit = fit_ocam(board, pixels, width, height, order=order)
-        camera = _full_range_invpol(fit.camera, fov_deg, pixels)
-        residuals = _ocam_residuals(fit, board, pixels)
-        names, std, converged = fit.parameter_names, fit.parameter_std, fit.converged
+        if order is None:
+            order = choose_order(board, pixels, size)
+            if order != working:
+                fit, camera, residuals = _fit_model(model, board, pixels, size, order)
+        camera = _full_range_invpol(camera, fov_deg, pixels)
     else:
-        fit = fit_mei(board, pixels, width, height)
-        camera, residuals = fit.camera, fit.residuals
-        names, std, converged = fit.parameter_names, fit.parameter_std, fit.converged
+        order = None
     squared = np.sum(residuals ** 2, axis=-1)
     return LensResult(name, camera, [p for p, _ in used], pixels, residuals, float(np.sqrt(squared.mean())),
-                      np.sqrt(squared.mean(1)), list(names), np.asarray(std), bool(converged), rejected,
-                      [d.method for _, d in used])
+                      np.sqrt(squared.mean(1)), list(fit.parameter_names), np.asarray(fit.parameter_std),
+                      bool(fit.converged), rejected, [d.method for _, d in used], order)
 
 
 def _full_range_invpol(camera: calibkit.OCam, fov_deg: float, pixels) -> calibkit.OCam:
@@ -147,13 +190,15 @@ def estimate_rig(results: dict, detections: dict, board, pattern) -> dict:
 
 
 def run(paths, pattern, square: float, model: str = "ocam", dual: bool = False, fov_deg: float = 200.0,
-        order: int = 4, out: Path = Path("calibration"), progress: bool = True) -> list[LensResult]:
-    """Calibrate the lens (or both lenses of a dual-fisheye camera) from checkerboard images into ``out``."""
+        order: int | None = 4, out: Path = Path("calibration"), progress: bool = True) -> list[LensResult]:
+    """Calibrate the lens (or both lenses of a dual-fisheye camera) from checkerboard images into ``out``
+    (``order`` None: the OCam order is chosen per lens, :func:`choose_order`)."""
     out = Path(out)
     files = collect_images(paths)
     board = board_points(pattern, square)
     detections, size = detect_all(files, pattern, dual, fov_deg, progress)
-    results = {lens: fit_lens(lens, model, found, board, size, order, fov_deg) for lens, found in detections.items()}
+    results = {lens: fit_lens(lens, model, found, board, pattern, size, order, fov_deg)
+               for lens, found in detections.items()}
     rig = estimate_rig(results, detections, board, pattern) if dual else None
     out.mkdir(parents=True, exist_ok=True)
     write_outputs(out, model, list(results.values()), rig)

@@ -113,7 +113,8 @@ def write_report(out, model: str, results: list, rig: dict | None) -> None:
         corner_outliers = len(result.outlier_corners)
         methods = {m: result.methods.count(m) for m in sorted(set(result.methods))}
         sections.append(
-            f"<h2>{result.name} ({model})</h2><p>{status}; {len(result.files)} views used, RMS "
+            f"<h2>{result.name} ({model}{'' if result.order is None else f', order {result.order}'})</h2>"
+            f"<p>{status}; {len(result.files)} views used (corners refined on the fitted model), RMS "
             f"{result.rms_px:.4f} px; detection methods {methods}; outlier views: {outliers}; outlier corners: "
             f"{corner_outliers}</p><h3>parameters</h3><table>{rows}</table><h3>standard deviations</h3>"
             f"<table>{std}</table>" + "".join(f'<p><img src="{n}"></p>' for n in images)

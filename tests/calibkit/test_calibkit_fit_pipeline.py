@@ -106,10 +106,10 @@ def test_fit_ocam_command_recovers_the_lens(single_set, single_fit):
     assert written.ss == pytest.approx(fitted.ss, rel=1e-15) and written.xc == fitted.xc
     centre_true, _ = truth.project(np.array([0.0, 0.0, 1.0]))
     centre_fit, _ = fitted.project(np.array([0.0, 0.0, 1.0]))
-    assert np.linalg.norm(centre_fit - centre_true) < 0.3
-    # 8 small boards at 400 px: the principal point's ~0.1 px uncertainty alone is ~0.06° at the axis.
+    assert np.linalg.norm(centre_fit - centre_true) < 0.12  # 0.04 px with the model-based corner refinement
+    # 8 small boards at 400 px; cornerSubPix's ~0.07 px corner bias alone gave up to 0.25°, refined corners 0.05°.
     errors = ray_errors_deg(truth, fitted, 200.0)
-    assert errors.max() < 0.25, errors.max(1)
+    assert errors.max() < 0.1, errors.max(1)
     # invpol covers the whole nominal field of view and matches the exact projection there.
     edge = np.radians(np.linspace(0, 110, 50))
     rays = np.stack([np.sin(edge), np.zeros_like(edge), np.cos(edge)], 1)
@@ -198,16 +198,16 @@ def test_dual_fisheye_command_fits_both_lenses(tmp_path):
     rig = json.loads((out / "rig.json").read_text())
     if rig["views_seen_by_both"]:
         # Each lens's frame is fixed only up to a roll (traded with the stretch d - e), which enters the rig.
-        assert np.allclose(rig["front_from_rear"], synth.DUAL_FRONT_FROM_REAR, atol=0.03)
+        assert np.allclose(rig["front_from_rear"], synth.DUAL_FRONT_FROM_REAR, atol=0.015)
     else:
         assert rig["source"].startswith("nominal")
     for name in ("front", "rear"):
         fitted = calibkit.load_camera(out / f"calib_results_{name}.txt")
         assert calibkit.load_camera(out / f"camera_{name}.json").ss == pytest.approx(fitted.ss)
         centre, _ = fitted.project(np.array([0.0, 0.0, 1.0]))
-        assert np.linalg.norm(centre - [159.5, 159.5]) < 0.5
-        # Few views (7-9 per lens) of a 320 px lens (92 px/rad): 0.4 px at the centre is already 0.25°.
-        assert ray_errors_deg(lens, fitted, 180.0).max() < 0.6
+        assert np.linalg.norm(centre - [159.5, 159.5]) < 0.2  # 0.04 / 0.06 px
+        # Few views (7-9 per lens) of a 320 px lens (92 px/rad): 0.1 px at the centre is already 0.06°.
+        assert ray_errors_deg(lens, fitted, 180.0).max() < 0.35  # 0.04° / 0.19°
     assert "front" in (out / "report.html").read_text() and "rear" in (out / "report.html").read_text()
 
 
