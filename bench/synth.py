@@ -1,11 +1,13 @@
 """Simulator benchmark: a 1400x1400 KITTI-360 fisheye frame and a 64-beam scan, each against the bare open3d
-ray cast of every valid pixel's / beam's ray on the same BVH; optionally the 100-frame KITTI-360 replica.
+ray cast of every valid pixel's / beam's ray on the same BVH; optionally the 100-frame KITTI-360 replica (wall
+time, CPU time and peak memory of the command).
 
     .venv/bin/python bench/synth.py [--full]
 """
 from __future__ import annotations
 
 import argparse
+import resource
 import subprocess
 import sys
 import tempfile
@@ -70,8 +72,10 @@ def main() -> None:
             subprocess.run([sys.executable, "-m", "converters.cli", "synth", "kitti360", str(Path(folder) / "k"),
                             "--frames", "100", "--seed", "0", "--quiet"], check=True)
             total = time.perf_counter() - start
+        usage = resource.getrusage(resource.RUSAGE_CHILDREN)
         per_frame = render_time * 2 + scan_time
-        print(f"convertkit synth kitti360 --frames 100: {total:.1f} s (target 120 s); "
+        print(f"convertkit synth kitti360 --frames 100: {total:.1f} s (target 120 s), CPU time "
+              f"{usage.ru_utime + usage.ru_stime:.1f} s, peak memory {usage.ru_maxrss / 2 ** 20:.2f} GB (target 4 GB); "
               f"ratio to 100 x (2 renders + 1 scan) {total / (100 * per_frame):.2f}")
 
 

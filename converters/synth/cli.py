@@ -25,7 +25,8 @@ def register(subparsers) -> None:
     parser.add_argument("--scale", type=float, default=1.0,
                         help="image size and LiDAR azimuth resolution factor (default 1 = native)")
     parser.add_argument("--motion-distortion", action="store_true",
-                        help="kitti360 only: raw velodyne scans distorted by the ego motion during the sweep")
+                        help="kitti360 only: raw velodyne scans distorted by the ego motion during the sweep "
+                             "(facing forward at the frame time, as the devkit's curl assumes)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
 

@@ -7,6 +7,7 @@ axis-aligned to the LiDAR (the official models' assumption), each lens an ideal 
 from __future__ import annotations
 
 import hashlib
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import calibkit
@@ -19,7 +20,8 @@ from converters.synth.camera_view import camera_view
 from converters.synth.geometry import invert_pose, pose_matrix
 from converters.synth.kitti360 import timestamp_text
 from converters.synth.lidar import os1_128_pattern, os1_metadata, simulate_scan
-from converters.synth.output import GROUND_TRUTH_NAME, rounded, write_bytes, write_json, write_png, write_text
+from converters.synth.output import (GROUND_TRUTH_NAME, BackgroundWriter, rounded, write_bytes, write_json, write_png,
+                                     write_text)
 from converters.synth.raycast import Caster
 from converters.synth.render import render, within_field_of_view
 from converters.synth.scene import build_scene
@@ -87,18 +89,20 @@ class Dur360bevWriter:
     def lidar_pose(self, frame: int) -> np.ndarray:
         return self.world.ego_pose(float(self.world.times[frame])) @ self.vehicle_from_lidar
 
-    def simulate(self, frame: int):
+    def simulate(self, frame: int, pool: ThreadPoolExecutor | None = None):
+        """The organised scan and the two hemisphere renderings by side (rendered on ``pool``'s threads if given)."""
         scene = build_scene(self.world, frame)
         caster = Caster(scene)
         to_scene = pose_matrix(np.eye(3), -scene.origin)
         rng = np.random.default_rng(np.random.SeedSequence([self.seed, frame, 128]))
         scan = simulate_scan(caster, to_scene @ self.lidar_pose(frame), self.pattern, rng)
-        halves = {}
-        for index, (name, side) in enumerate(LENS_SIDE.items()):
+
+        def hemisphere(index: int):
+            name = list(LENS_SIDE)[index]
             rng = np.random.default_rng(np.random.SeedSequence([self.seed, frame, 10 + index]))
             pose = to_scene @ self.lidar_pose(frame) @ self.lidar_from_lens[name]
-            halves[side] = render(caster, pose, self.views[name], self.world.sun_direction, rng)
-        return scan, halves
+            return render(caster, pose, self.views[name], self.world.sun_direction, rng)
+        return scan, dict(zip(LENS_SIDE.values(), (pool.map if pool else map)(hemisphere, range(len(LENS_SIDE)))))
 
     def organised_cloud(self, scan, frame: int) -> np.ndarray:
         """``(H * W, 9)`` float32: x y z intensity t reflectivity ring ambient range(mm), staggered row-major."""
@@ -151,23 +155,26 @@ class Dur360bevWriter:
                   "image": lidar_stamps + 33_000_000 + rng.integers(-2_000_000, 2_000_000, n),
                   "oxts": lidar_stamps + rng.integers(-5_000_000, 5_000_000, n)}
         frames_gt = []
-        for frame in tqdm(range(n), desc="dur360bev", unit="frame", disable=not progress):
-            stem = f"{frame:010d}"
-            scan, halves = self.simulate(frame)
-            write_png(root / "image" / "data" / f"{stem}.png",
-                      pack_dual_fisheye(halves["left"].image, halves["right"].image))
-            write_bytes(root / "ouster_points" / "data" / f"{stem}.bin", self.organised_cloud(scan, frame).tobytes())
-            labels = self.frame_labels(frame, scan.points[scan.valid])
-            write_text(root / "labels" / "data" / f"{stem}.txt", "".join(
-                f"{b['type']} {b['size'][2]:.4f} {b['size'][1]:.4f} {b['size'][0]:.4f} {b['center'][0]:.4f} "
-                f"{b['center'][1]:.4f} {b['center'][2]:.4f} {b['yaw']:.6f}\n" for b in labels))
-            write_text(root / "oxts" / "data" / f"{stem}.txt", self.oxts_line(frame))
-            frames_gt.append({"frame": frame, "stem": stem, "timestamp_ns": int(lidar_stamps[frame]),
-                              "pose_local_from_lidar": rounded(self.lidar_pose(frame), 9),
-                              "boxes": [{"actor": b["actor"], "type": b["type"], "kind": b["kind"],
-                                         "center_lidar": rounded(b["center"]), "size_lwh": rounded(b["size"]),
-                                         "yaw_lidar": round(b["yaw"], 6), "velocity_world": rounded(b["velocity_world"]),
-                                         "num_lidar_pts": b["num_lidar_pts"]} for b in labels]})
+        with ThreadPoolExecutor(len(LENS_SIDE), thread_name_prefix="synth-render") as pool, \
+                BackgroundWriter() as background:
+            for frame in tqdm(range(n), desc="dur360bev", unit="frame", disable=not progress):
+                stem = f"{frame:010d}"
+                scan, halves = self.simulate(frame, pool)
+                background.submit(write_png, root / "image" / "data" / f"{stem}.png",
+                                  pack_dual_fisheye(halves["left"].image, halves["right"].image))
+                background.submit(write_bytes, root / "ouster_points" / "data" / f"{stem}.bin",
+                                  self.organised_cloud(scan, frame).tobytes())
+                labels = self.frame_labels(frame, scan.points[scan.valid])
+                write_text(root / "labels" / "data" / f"{stem}.txt", "".join(
+                    f"{b['type']} {b['size'][2]:.4f} {b['size'][1]:.4f} {b['size'][0]:.4f} {b['center'][0]:.4f} "
+                    f"{b['center'][1]:.4f} {b['center'][2]:.4f} {b['yaw']:.6f}\n" for b in labels))
+                write_text(root / "oxts" / "data" / f"{stem}.txt", self.oxts_line(frame))
+                frames_gt.append({"frame": frame, "stem": stem, "timestamp_ns": int(lidar_stamps[frame]),
+                                  "pose_local_from_lidar": rounded(self.lidar_pose(frame), 9),
+                                  "boxes": [{"actor": b["actor"], "type": b["type"], "kind": b["kind"],
+                                             "center_lidar": rounded(b["center"]), "size_lwh": rounded(b["size"]),
+                                             "yaw_lidar": round(b["yaw"], 6), "velocity_world": rounded(b["velocity_world"]),
+                                             "num_lidar_pts": b["num_lidar_pts"]} for b in labels]})
         for modality, values in stamps.items():
             write_text(root / modality / "timestamps.txt", "".join(timestamp_text(int(s)) + "\n" for s in values))
         for modality, text in DATAFORMAT.items():

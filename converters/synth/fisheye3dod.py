@@ -2,17 +2,23 @@
 four 220 deg OCam fisheyes and sensor_metadata.txt per sensor folder, the shared root calib_results.txt and
 ImageSets-2hz/{train,val}.json.
 
+calib_results.txt is written in the OCamCalib toolbox's own printf layout (``%e`` / ``%f``, as every real
+calib_results.txt, e.g. shared/data/ocam/), and the images are rendered with the model read back from that text, so
+the file is exactly the lens of the images.  Only the dataset root gets it: ``data/Fisheye3D/calib_results.txt``,
+which the official model configs name, is a copy in the official code's checkout, outside the dataset folder.
+
 Frames: LiDAR = x forward, y left, z up (right-handed); sensor_metadata.txt holds CARLA world transforms
 (left-handed: y_carla = -y) whose angles the dataset's code reads as rotation = (roll, -pitch, -yaw).
 """
 from __future__ import annotations
 
 import json
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import calibkit
 import numpy as np
-from calibkit.io import format_ocam
+from calibkit.io.ocam_txt import format_ocam, parse_ocam
 from tqdm import tqdm
 
 from converters.fisheye3dod import carla_matrix
@@ -20,7 +26,8 @@ from converters.synth.boxes import points_in_boxes, transform_box
 from converters.synth.camera_view import camera_view
 from converters.synth.geometry import invert_pose, pose_matrix
 from converters.synth.lidar import carla_lidar_pattern, simulate_scan
-from converters.synth.output import GROUND_TRUTH_NAME, rounded, write_bytes, write_json, write_png, write_text
+from converters.synth.output import (GROUND_TRUTH_NAME, BackgroundWriter, rounded, write_bytes, write_json, write_png,
+                                     write_text)
 from converters.synth.raycast import Caster
 from converters.synth.render import render, within_field_of_view
 from converters.synth.scene import build_scene
@@ -83,7 +90,8 @@ class Fisheye3dodWriter:
         self.scene_name = f"train-{self.town}-{self.weather}-{date}"
         self.first_frame = int(rng.integers(1000, 60000))
         size = int(round(IMAGE_SIZE * scale))
-        self.camera = calibkit.OCam.equidistant(size, size, LENS_FOV_DEG)
+        self.calib_text = format_ocam(calibkit.OCam.equidistant(size, size, LENS_FOV_DEG), legacy=True)
+        self.camera = parse_ocam(self.calib_text)
         table = calibkit.ray_table(self.camera)
         valid = within_field_of_view(table.rays, table.valid, LENS_FOV_DEG)
         self.pattern = carla_lidar_pattern(scale)
@@ -98,18 +106,21 @@ class Fisheye3dodWriter:
     def vehicle_pose(self, frame: int) -> np.ndarray:
         return self.world.ego_pose(float(self.world.times[frame]))
 
-    def simulate(self, frame: int):
+    def simulate(self, frame: int, pool: ThreadPoolExecutor | None = None):
+        """The scan and the four fisheye renderings by folder name (rendered on ``pool``'s threads if given)."""
         scene = build_scene(self.world, frame)
         caster = Caster(scene)
         to_scene = pose_matrix(np.eye(3), -scene.origin)
         vehicle = to_scene @ self.vehicle_pose(frame)
         rng = np.random.default_rng(np.random.SeedSequence([self.seed, frame, 40]))
         scan = simulate_scan(caster, vehicle @ self.vehicle_from_lidar, self.pattern, rng)
-        images = {}
-        for index, (name, camera_pose) in enumerate(self.vehicle_from_camera.items()):
+        names = list(self.vehicle_from_camera)
+
+        def fisheye(index: int):
             rng = np.random.default_rng(np.random.SeedSequence([self.seed, frame, 41 + index]))
-            images[name] = render(caster, vehicle @ camera_pose, self.views[name], self.world.sun_direction, rng)
-        return scan, images
+            pose = vehicle @ self.vehicle_from_camera[names[index]]
+            return render(caster, pose, self.views[names[index]], self.world.sun_direction, rng)
+        return scan, dict(zip(names, (pool.map if pool else map)(fisheye, range(len(names)))))
 
     def labels(self, frame: int, points: np.ndarray):
         centres, yaws, _ = self.world.actor_states(float(self.world.times[frame]))
@@ -131,27 +142,28 @@ class Fisheye3dodWriter:
         folder = root / self.scene_name / VEHICLE
         metadata = {name: [] for name in ["lidar", *CAMERA_MOUNTS]}
         frames_gt = []
-        for frame in tqdm(range(self.n_frames), desc="fisheye3dod", unit="frame", disable=not progress):
-            frame_id = self.frame_id(frame)
-            scan, images = self.simulate(frame)
-            cloud = np.concatenate([scan.points[scan.valid], scan.reflectivity[scan.valid][:, None]], 1)
-            write_bytes(folder / "lidar" / f"{frame_id}.bin", cloud.astype(np.float32).tobytes())
-            for name, rendering in images.items():
-                write_png(folder / name / f"{frame_id}.png", rendering.image)
-            labels, counts = self.labels(frame, cloud[:, :3])
-            write_text(folder / "label_3d" / f"{frame_id}.json", json.dumps(labels, indent=4) + "\n")
-            vehicle = self.vehicle_pose(frame)
-            stamp = (self.first_frame + KEY_FRAME_STEP * frame) * 0.1
-            for name, pose in [("lidar", self.vehicle_from_lidar),
-                               *((n, mount_pose(CAMERA_MOUNTS[n])) for n in CAMERA_MOUNTS)]:
-                metadata[name].append(f"frame={int(frame_id)}, timestamp={stamp:.6f}, "
-                                      f"{carla_transform_text(vehicle @ pose)}\n")
-            frames_gt.append({"frame": frame, "frame_id": frame_id,
-                              "pose_world_from_lidar": rounded(vehicle @ self.vehicle_from_lidar, 9),
-                              "boxes": [dict(label, num_lidar_pts=int(c)) for label, c in zip(labels, counts)]})
+        with ThreadPoolExecutor(2, thread_name_prefix="synth-render") as pool, BackgroundWriter() as background:
+            for frame in tqdm(range(self.n_frames), desc="fisheye3dod", unit="frame", disable=not progress):
+                frame_id = self.frame_id(frame)
+                scan, images = self.simulate(frame, pool)
+                cloud = np.concatenate([scan.points[scan.valid], scan.reflectivity[scan.valid][:, None]], 1)
+                background.submit(write_bytes, folder / "lidar" / f"{frame_id}.bin", cloud.astype(np.float32).tobytes())
+                for name, rendering in images.items():
+                    background.submit(write_png, folder / name / f"{frame_id}.png", rendering.image)
+                labels, counts = self.labels(frame, cloud[:, :3])
+                write_text(folder / "label_3d" / f"{frame_id}.json", json.dumps(labels, indent=4) + "\n")
+                vehicle = self.vehicle_pose(frame)
+                stamp = (self.first_frame + KEY_FRAME_STEP * frame) * 0.1
+                for name, pose in [("lidar", self.vehicle_from_lidar),
+                                   *((n, mount_pose(CAMERA_MOUNTS[n])) for n in CAMERA_MOUNTS)]:
+                    metadata[name].append(f"frame={int(frame_id)}, timestamp={stamp:.6f}, "
+                                          f"{carla_transform_text(vehicle @ pose)}\n")
+                frames_gt.append({"frame": frame, "frame_id": frame_id,
+                                  "pose_world_from_lidar": rounded(vehicle @ self.vehicle_from_lidar, 9),
+                                  "boxes": [dict(label, num_lidar_pts=int(c)) for label, c in zip(labels, counts)]})
         for name, lines in metadata.items():
             write_text(folder / name / "sensor_metadata.txt", "".join(lines))
-        write_text(root / "calib_results.txt", format_ocam(self.camera))
+        write_text(root / "calib_results.txt", self.calib_text)
         n_train = max(1, int(round(TRAIN_FRACTION * self.n_frames))) if self.n_frames > 1 else 1
         for split, frames in (("train", range(n_train)), ("val", range(n_train, self.n_frames))):
             ids = [self.frame_id(f) for f in frames]

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,7 +26,8 @@ from converters.synth.kitti360_semantics import WindowAccumulator, static_labels
 from converters.synth.kitti360_xml import XmlBox, format_bboxes
 from converters.synth.lidar import hdl64e_pattern, simulate_scan
 from converters.synth.materials import BASE_COLOURS
-from converters.synth.output import GROUND_TRUTH_NAME, rounded, write_bytes, write_json, write_png, write_text
+from converters.synth.output import (GROUND_TRUTH_NAME, BackgroundWriter, rounded, write_bytes, write_json, write_png,
+                                     write_text)
 from converters.synth.raycast import Caster
 from converters.synth.render import render
 from converters.synth.scene import EGO, build_scene
@@ -120,7 +122,8 @@ class Kitti360Writer:
 
     def __init__(self, seed: int, n_frames: int, scale: float = 1.0, motion_distortion: bool = False):
         """``motion_distortion``: the velodyne moves with the ego during its sweep (raw KITTI-360 scans are not
-        ego-motion compensated, spec section 2.11); default: a compensated snapshot at the frame time."""
+        ego-motion compensated, spec section 2.11; timing in ``sweep_poses_local``); default: a compensated snapshot
+        at the frame time."""
         self.seed, self.n_frames, self.scale = seed, n_frames, scale
         self.motion_distortion = motion_distortion
         self.world: World = generate_world(seed, n_frames, FRAME_INTERVAL)
@@ -149,12 +152,19 @@ class Kitti360Writer:
         return self.vehicle_pose(frame) @ self.rig.vehicle_from_pose @ self.rig.pose_from_velo
 
     def sweep_poses_local(self, frame: int) -> np.ndarray:
-        """T_local<-velo ``(C, 4, 4)`` at each column's firing time (the sweep starts at the frame time), or the
-        frame's pose for every column without motion distortion."""
+        """T_local<-velo ``(C, 4, 4)`` at each column's firing time, or the frame's pose for every column without
+        motion distortion.
+
+        Sweep timing (the convention of the devkit's curlVelodyneData, spec section 2.11): the head turns clockwise
+        seen from above, from behind the car (column 0, azimuth +pi) over the left, the front and the right back to
+        behind, and faces forward (azimuth 0) at the frame time, the time of the frame's poses.txt pose and of its
+        velodyne timestamps.txt line [inferred: KITTI raw's timestamps.txt is the forward-facing instant]; column c
+        fires at t_frame + (c / C - 1/2) * scan_period, so a return at azimuth phi was captured phi / (2 pi) scan
+        periods before the frame time."""
         if not self.motion_distortion:
             return np.broadcast_to(self.velodyne_pose_local(frame), (self.pattern.columns, 4, 4))
-        sweep = float(self.world.times[frame]) + np.arange(self.pattern.columns) * \
-            self.pattern.scan_period / self.pattern.columns
+        sweep = float(self.world.times[frame]) + (np.arange(self.pattern.columns) / self.pattern.columns - 0.5) * \
+            self.pattern.scan_period
         return self.world.ego_pose(sweep) @ self.rig.vehicle_from_pose @ self.rig.pose_from_velo
 
     def sick_pose_local(self, time: float) -> np.ndarray:
@@ -163,9 +173,10 @@ class Kitti360Writer:
         return velodyne @ self.velo_from_sick
 
     # --- simulation ---------------------------------------------------------------------------------------
-    def simulate(self, frame: int):
+    def simulate(self, frame: int, pool: ThreadPoolExecutor | None = None):
         """Scan (N x 4 float32 in the velodyne frame), fisheye renderings, the organised scan, its kept returns and
-        the ``SCANS_PER_FRAME`` SICK scans ((N, 2) float32) that start during ``frame``."""
+        the ``SCANS_PER_FRAME`` SICK scans ((N, 2) float32) that start during ``frame``.  With ``pool`` the two
+        fisheyes render on its threads (the shading's numpy/OpenCV work releases the GIL); the output is the same."""
         scene = build_scene(self.world, frame)
         caster = Caster(scene)
         to_scene = pose_matrix(np.eye(3), -scene.origin)
@@ -173,11 +184,13 @@ class Kitti360Writer:
         scan = simulate_scan(caster, to_scene @ self.sweep_poses_local(frame), self.pattern, rng)
         keep = scan.valid & (scan.owner != EGO)   # the roof-mounted HDL-64E does not see the car body
         cloud = np.concatenate([scan.points[keep], scan.reflectivity[keep][:, None]], 1).astype(np.float32)
-        renderings = {}
-        for index, name in enumerate(FISHEYES):
+
+        def fisheye(index: int):
+            name = FISHEYES[index]
             pose = to_scene @ self.vehicle_pose(frame) @ self.rig.vehicle_from_pose @ self.rig.pose_from_camera[name]
             rng = np.random.default_rng(np.random.SeedSequence([self.seed, frame, 2 + index]))
-            renderings[name] = render(caster, pose, self.views[name], self.world.sun_direction, rng)
+            return render(caster, pose, self.views[name], self.world.sun_direction, rng)
+        renderings = dict(zip(FISHEYES, (pool.map if pool else map)(fisheye, range(len(FISHEYES)))))
         rng = np.random.default_rng(np.random.SeedSequence([self.seed, frame, 90]))
         t = float(self.world.times[frame])
         sick = [sick_scan(caster, to_scene @ self.sick_pose_local(t + k * FRAME_INTERVAL / SCANS_PER_FRAME), rng)
@@ -221,55 +234,53 @@ class Kitti360Writer:
         sick_dir = root / "data_3d_raw" / SEQUENCE / "sick_points"
         semantics_dir = root / "data_3d_semantics" / "train" / SEQUENCE / "static"
         window_cloud = WindowAccumulator()
-        for frame in tqdm(range(n), desc="kitti360", unit="frame", disable=not progress):
-            cloud, renderings, scan, keep, sick = self.simulate(frame)
-            write_bytes(velo_dir / "data" / f"{frame:010d}.bin", cloud.tobytes())
-            for k, points in enumerate(sick):
-                write_bytes(sick_dir / "data" / f"{frame * SCANS_PER_FRAME + k:010d}.bin", points.tobytes())
-            for name, rendering in renderings.items():
-                write_png(root / "data_2d_raw" / SEQUENCE / name / "data_rgb" / f"{frame:010d}.png", rendering.image)
-            pose = self.imu_pose_world(frame)
-            pose_lines.append(f"{frame} " + " ".join(f"{v:.9f}" for v in pose[:3].reshape(-1)))
-            cam0 = pose @ invert_pose(cam0_from_pose) @ invert_pose(rect00)
-            cam0_lines.append(f"{frame} " + " ".join(f"{v:.9f}" for v in cam0.reshape(-1)))
-            boxes = self.frame_boxes(frame)
-            world_from_velo = pose @ self.rig.pose_from_velo
-            velo_from_world = invert_pose(world_from_velo)
-            velo_centres, velo_yaws = zip(*[transform_box(velo_from_world, b["centre"], b["yaw"]) for b in boxes]) \
-                if boxes else ((), ())
-            counts = points_in_boxes(cloud[:, :3], np.array(velo_centres).reshape(-1, 3),
-                                     np.array([b["size"] for b in boxes]).reshape(-1, 3), np.array(velo_yaws))
-            gt_boxes = []
-            for box, centre_v, yaw_v, count in zip(boxes, velo_centres, velo_yaws, counts):
-                key = (box["actor"], box["part"])
-                semantic_id = KITTI360_LABEL_IDS[box["label"]][1]
-                if key not in instance_ids:
-                    per_label_count[semantic_id] = per_label_count.get(semantic_id, 0) + 1
-                    instance_ids[key] = per_label_count[semantic_id]
-                distance = float(np.linalg.norm(box["centre"][:2] - pose[:2, 3]))
-                if box["dynamic"]:
-                    dynamic_boxes.append((frame, box))
-                elif key not in static_boxes or distance < static_boxes[key]["distance"]:
-                    static_boxes[key] = dict(box, distance=distance, frame=frame)
-                gt_boxes.append({
-                    "actor": box["actor"], "label": box["label"], "kind": box["kind"], "semanticId": semantic_id,
-                    "instanceId": instance_ids[key], "dynamic": box["dynamic"],
-                    "center_world": rounded(box["centre"]), "size_lwh": rounded(box["size"]),
-                    "yaw_world": round(box["yaw"], 6), "velocity_world": rounded(box["velocity"]),
-                    "center_velodyne": rounded(centre_v), "yaw_velodyne": round(yaw_v, 6),
-                    "num_lidar_pts": int(count)})
-            semantic, instance, static = static_labels(
-                self.world, scan.owner[keep], scan.material[keep],
-                lambda actor: instance_ids.get((actor.index, 0), 0))
-            column = np.nonzero(keep)[1][static]       # each return in the sensor frame of its firing time
-            world_points = transform_points(self.sweep_poses_local(frame)[column], scan.points[keep][static])
-            window_cloud.add(world_points, self.offset, BASE_COLOURS[scan.material[keep][static]], semantic[static],
-                             instance[static])
-            window = frame_window[frame]
-            if frame == window[1]:
-                window_cloud.write(semantics_dir / f"{window[0]:010d}_{window[1]:010d}.ply")
-            ground_truth_frames.append({"frame": frame, "timestamp_ns": stamps["velodyne_points"][frame],
-                                        "pose_world_from_imu": rounded(pose, 9), "boxes": gt_boxes})
+        with ThreadPoolExecutor(len(FISHEYES), thread_name_prefix="synth-render") as pool, \
+                BackgroundWriter() as background:
+            for frame in tqdm(range(n), desc="kitti360", unit="frame", disable=not progress):
+                cloud, renderings, scan, keep, sick = self.simulate(frame, pool)
+                self._submit_sensor_files(background, root, frame, cloud, renderings, sick)
+                pose = self.imu_pose_world(frame)
+                pose_lines.append(f"{frame} " + " ".join(f"{v:.9f}" for v in pose[:3].reshape(-1)))
+                cam0 = pose @ invert_pose(cam0_from_pose) @ invert_pose(rect00)
+                cam0_lines.append(f"{frame} " + " ".join(f"{v:.9f}" for v in cam0.reshape(-1)))
+                boxes = self.frame_boxes(frame)
+                world_from_velo = pose @ self.rig.pose_from_velo
+                velo_from_world = invert_pose(world_from_velo)
+                velo_centres, velo_yaws = zip(*[transform_box(velo_from_world, b["centre"], b["yaw"]) for b in boxes]) \
+                    if boxes else ((), ())
+                counts = points_in_boxes(cloud[:, :3], np.array(velo_centres).reshape(-1, 3),
+                                         np.array([b["size"] for b in boxes]).reshape(-1, 3), np.array(velo_yaws))
+                gt_boxes = []
+                for box, centre_v, yaw_v, count in zip(boxes, velo_centres, velo_yaws, counts):
+                    key = (box["actor"], box["part"])
+                    semantic_id = KITTI360_LABEL_IDS[box["label"]][1]
+                    if key not in instance_ids:
+                        per_label_count[semantic_id] = per_label_count.get(semantic_id, 0) + 1
+                        instance_ids[key] = per_label_count[semantic_id]
+                    distance = float(np.linalg.norm(box["centre"][:2] - pose[:2, 3]))
+                    if box["dynamic"]:
+                        dynamic_boxes.append((frame, box))
+                    elif key not in static_boxes or distance < static_boxes[key]["distance"]:
+                        static_boxes[key] = dict(box, distance=distance, frame=frame)
+                    gt_boxes.append({
+                        "actor": box["actor"], "label": box["label"], "kind": box["kind"], "semanticId": semantic_id,
+                        "instanceId": instance_ids[key], "dynamic": box["dynamic"],
+                        "center_world": rounded(box["centre"]), "size_lwh": rounded(box["size"]),
+                        "yaw_world": round(box["yaw"], 6), "velocity_world": rounded(box["velocity"]),
+                        "center_velodyne": rounded(centre_v), "yaw_velodyne": round(yaw_v, 6),
+                        "num_lidar_pts": int(count)})
+                semantic, instance, static = static_labels(
+                    self.world, scan.owner[keep], scan.material[keep],
+                    lambda actor: instance_ids.get((actor.index, 0), 0))
+                column = np.nonzero(keep)[1][static]       # each return in the sensor frame of its firing time
+                world_points = transform_points(self.sweep_poses_local(frame)[column], scan.points[keep][static])
+                window_cloud.add(world_points, self.offset, BASE_COLOURS[scan.material[keep][static]], semantic[static],
+                                 instance[static])
+                window = frame_window[frame]
+                if frame == window[1]:
+                    window_cloud.write(semantics_dir / f"{window[0]:010d}_{window[1]:010d}.ply")
+                ground_truth_frames.append({"frame": frame, "timestamp_ns": stamps["velodyne_points"][frame],
+                                            "pose_world_from_imu": rounded(pose, 9), "boxes": gt_boxes})
         write_text(seq_poses / "poses.txt", "\n".join(pose_lines) + "\n")
         write_text(seq_poses / "cam0_to_world.txt", "\n".join(cam0_lines) + "\n")
         self._write_oxts(seq_poses / "oxts", stamps["oxts"])
@@ -295,6 +306,18 @@ class Kitti360Writer:
                 "vehicle_from_pose": rounded(self.rig.vehicle_from_pose, 10)},
             "windows": {"train": [list(w) for w in windows[:-1]], "val": [list(windows[-1])]},
         })
+
+    @staticmethod
+    def _submit_sensor_files(background: BackgroundWriter, root: Path, frame: int, cloud, renderings, sick) -> None:
+        """Queue the frame's fisheye PNGs, velodyne scan and SICK scans on the background writer."""
+        for name, rendering in renderings.items():
+            background.submit(write_png, root / "data_2d_raw" / SEQUENCE / name / "data_rgb" / f"{frame:010d}.png",
+                              rendering.image)
+        raw = root / "data_3d_raw" / SEQUENCE
+        background.submit(write_bytes, raw / "velodyne_points" / "data" / f"{frame:010d}.bin", cloud.tobytes())
+        for k, points in enumerate(sick):
+            background.submit(write_bytes, raw / "sick_points" / "data" / f"{frame * SCANS_PER_FRAME + k:010d}.bin",
+                              points.tobytes())
 
     def _write_calibration(self, folder: Path) -> None:
         source = kitti360_calibration_dir()

@@ -1,8 +1,9 @@
 """Spinning-LiDAR simulation by ray casting: scan patterns, range noise, dropouts and intensity.
 
 Sensor frame: x forward, y left, z up.  A scan sees the world as it is at the frame time; the sensor either stays
-at one pose (a motion-compensated snapshot) or moves during the sweep (per-column poses: ego-motion distortion).  Column c of a pattern fires at encoder azimuth ``pi - 2 pi c / C`` (starting behind the sensor and
-turning clockwise seen from above, as Velodyne and Ouster sensors spin); beam b adds its own azimuth offset.
+at one pose (a motion-compensated snapshot) or moves during the sweep (per-column poses: ego-motion distortion).
+Column c of a pattern fires at encoder azimuth ``pi - 2 pi c / C`` (starting behind the sensor and turning
+clockwise seen from above, as Velodyne and Ouster sensors spin); beam b adds its own azimuth offset.
 """
 from __future__ import annotations
 

@@ -7,6 +7,7 @@ holds the owner of the surface seen by each pixel: actor index (>= 0), ``SCENERY
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import cv2
@@ -42,9 +43,31 @@ _SKY_BASIS = np.stack([_SKY_HORIZON * (_LUT_SIZE - 1), (_SKY_ZENITH - _SKY_HORIZ
 
 @dataclass(frozen=True)
 class Rendering:
-    image: np.ndarray      # (h, w, 3) uint8 RGB
-    instance: np.ndarray   # (h, w) int32 owner per pixel
-    depth: np.ndarray      # (h, w) float32 distance along the ray (inf: sky/outside)
+    """``image (h, w, 3)`` uint8 RGB; the ``instance`` and ``depth`` maps are built on first use (writers need only
+    the image)."""
+
+    image: np.ndarray
+    pixels: np.ndarray          # (n,) flat indices of the shaded pixels: the cast ones, then the ego-body ones
+    triangle: np.ndarray        # (c,) triangle hit by each cast pixel (-1: sky)
+    scene_owner: np.ndarray     # (T,) owner of each scene triangle
+    distance: np.ndarray        # (n,) float32 distance along each shaded pixel's ray (inf: sky)
+
+    @functools.cached_property
+    def instance(self) -> np.ndarray:
+        """``(h, w)`` int32 owner per pixel (actor index, ``SCENERY``, ``EGO``, ``SKY`` or ``OUTSIDE``)."""
+        owner = np.full(len(self.pixels), EGO, np.int32)
+        owner[: len(self.triangle)] = np.where(self.triangle >= 0, self.scene_owner[np.maximum(self.triangle, 0)], SKY)
+        return self._scatter(owner, OUTSIDE)
+
+    @functools.cached_property
+    def depth(self) -> np.ndarray:
+        """``(h, w)`` float32 distance along the ray (inf: sky/outside)."""
+        return self._scatter(self.distance, np.inf)
+
+    def _scatter(self, values, fill):
+        out = np.full(self.image.shape[0] * self.image.shape[1], fill, values.dtype)
+        out[self.pixels] = values
+        return out.reshape(self.image.shape[:2])
 
 
 def within_field_of_view(rays: np.ndarray, valid: np.ndarray, fov_deg: float) -> np.ndarray:
@@ -108,8 +131,4 @@ def render(caster: Caster, pose_scene_camera: np.ndarray, view: CameraView, sun_
     pixels = view.pixels
     image = np.zeros((height * width, 3), np.uint8)
     _scatter_rows(image, pixels, _encode_with_noise(code, rng))
-    instance = np.full(height * width, OUTSIDE, np.int32)
-    instance[pixels] = np.concatenate([np.where(hit, scene.owner[tri], SKY), np.full(len(view.ego_pixels), EGO)])
-    depth = np.full(height * width, np.inf, np.float32)
-    depth[pixels] = distance
-    return Rendering(image.reshape(height, width, 3), instance.reshape(height, width), depth.reshape(height, width))
+    return Rendering(image.reshape(height, width, 3), pixels, hits.triangle, scene.owner, distance)

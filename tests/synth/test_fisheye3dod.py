@@ -73,6 +73,21 @@ def test_image_sets_labels_and_calibration(replica):
     assert camera.to_dict() == calibkit.camera_from_dict(truth["calibration"]["camera"]).to_dict()
 
 
+def _printf_skeleton(text):
+    """The text with OCamCalib's printf numbers replaced by their format: E (%e), F (%f), I (%d), runs as E+/F+."""
+    text = re.sub(r"(?<![\w.])-?\d\.\d{6}e[+-]\d\d(?![\w.])", "E", text)
+    text = re.sub(r"(?<![\w.])-?\d+\.\d{6}(?![\w.])", "F", text)
+    text = re.sub(r"(?<![\w.\"])\d+(?![\w.\"])", "I", text)
+    return re.sub(r"([EF])( \1)+", r"\1+", text)
+
+
+def test_calib_results_is_written_in_the_ocamcalib_printf_layout(replica, shared_dir):
+    real = (shared_dir / "data" / "ocam" / "matsuren_ocamcalib_undistort_calib_results_0.txt").read_text()
+    ours = (replica / "calib_results.txt").read_text()
+    assert _printf_skeleton(ours) == _printf_skeleton(real)
+    assert "I E+ \n" in _printf_skeleton(real) and "I F+ \n" in _printf_skeleton(real)
+
+
 def test_extrinsics_from_sensor_metadata_reproduce_the_rig(replica):
     truth = json.loads((replica / "synthetic_ground_truth.json").read_text())
     folder = replica / truth["scene_name"] / "ego0"
