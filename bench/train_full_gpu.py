@@ -1,15 +1,14 @@
 """Training throughput and peak GPU memory of GA-HF (C) at paper scale with AMP, against BEVFusion in the same run.
 
 Synthetic frames at the full input size (2 fisheyes, KITTI-360 crop 704x256, ~110k LiDAR points, 20 boxes) so that
-no store is needed. Prints samples/s, peak memory and the GA-HF / BEVFusion throughput ratio, and whether spconv
-is importable (the LiDAR encoder here is the pure-PyTorch sparse path either way).
+no store is needed. Prints samples/s, peak memory and the GA-HF / BEVFusion throughput ratio, and which sparse
+backend ran the SECOND LiDAR encoder (spconv on CUDA when importable, else the pure-PyTorch sparse conv).
 
     python bench/train_full_gpu.py [--batch-size 4] [--steps 20] [--warmup 5]
 """
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import math
 import sys
 import time
@@ -56,6 +55,7 @@ def measure(name: str, args, device, size: str = "full") -> dict:
     tiny size on the CPU)."""
     from fusion.configs import build_config
     from fusion.models.detector import Detector, count_parameters
+    from fusion.models.lidar.sparse_voxel import SparseVoxelEncoder
 
     config = build_config(name, "kitti360", size)
     model = Detector(config).to(device).train()
@@ -84,7 +84,9 @@ def measure(name: str, args, device, size: str = "full") -> dict:
             times.append(time.perf_counter() - started)
     seconds = sorted(times)[len(times) // 2]
     peak = torch.cuda.max_memory_allocated(device) / 2**30 if cuda else math.nan
-    return {"model": name, "parameters": count_parameters(model), "s/step": seconds,
+    lidar = model.lidar_encoder
+    backend = lidar.backend_for(device) if isinstance(lidar, SparseVoxelEncoder) else "none (pillars)"
+    return {"model": name, "parameters": count_parameters(model), "lidar": backend, "s/step": seconds,
             "samples/s": args.batch_size / seconds, "peak GiB": peak, "loss": float(losses["total"].detach())}
 
 
@@ -104,11 +106,11 @@ def main(argv=None) -> int:
               "measured by bench/train_small.py", file=sys.stderr)
         return 2
     device = torch.device("cuda")
-    print(f"device: {torch.cuda.get_device_name(device)}; spconv importable: "
-          f"{importlib.util.find_spec('spconv') is not None} (LiDAR encoder: pure-PyTorch sparse conv)")
+    print(f"device: {torch.cuda.get_device_name(device)}")
     rows = [measure(name, args, device) for name in ("ga_hf_c", "bevfusion")]
     for row in rows:
-        print(f"{row['model']:>10}: {row['parameters'] / 1e6:.2f} M params, {row['s/step']:.3f} s/step, "
+        print(f"{row['model']:>10}: {row['parameters'] / 1e6:.2f} M params, sparse backend {row['lidar']}, "
+              f"{row['s/step']:.3f} s/step, "
               f"{row['samples/s']:.2f} samples/s, peak {row['peak GiB']:.2f} GiB, loss {row['loss']:.3f}")
     print(f"GA-HF / BEVFusion throughput: {rows[0]['samples/s'] / rows[1]['samples/s']:.3f}")
     return 0

@@ -38,7 +38,8 @@ class CameraConfig:
 
 @dataclass(frozen=True)
 class LidarConfig:
-    """LiDAR stream: ``pillars`` (pure PyTorch, CPU default) or ``sparse_voxel`` (SECOND sparse encoder)."""
+    """LiDAR stream: ``pillars`` (pure PyTorch, CPU default) or ``sparse_voxel`` (SECOND sparse encoder) on the
+    ``sparse_backend`` ``auto`` (spconv for CUDA inputs when importable, else pure PyTorch), ``spconv`` or ``torch``."""
 
     encoder: str = "pillars"
     point_features: int = 4
@@ -46,6 +47,7 @@ class LidarConfig:
     voxel_z: float = 0.2
     stages: tuple[tuple[int, ...], ...] = ((16, 16, 32), (32, 32, 64), (64, 64, 128), (128, 128))
     max_voxels: int | None = None
+    sparse_backend: str = "auto"
 
 
 @dataclass(frozen=True)

@@ -53,7 +53,7 @@ class Detector(nn.Module):
                 self.lidar_encoder = PillarEncoder(lidar.point_features, lidar.pillar_channels, grid)
             elif lidar.encoder == "sparse_voxel":
                 self.lidar_encoder = SparseVoxelEncoder(lidar.point_features, grid, lidar.voxel_z, lidar.stages,
-                                                        lidar.max_voxels)
+                                                        lidar.max_voxels, lidar.sparse_backend)
             else:
                 raise ValueError(f"field 'lidar.encoder': unknown LiDAR encoder {lidar.encoder!r} (pillars, sparse_voxel)")
             lidar_channels = self.lidar_encoder.out_channels

@@ -3,7 +3,7 @@
 A sparse tensor is ``features [V, C]`` at ``coords [V, 4]`` long ``(batch, z, y, x)`` in a grid of ``shape (nz, ny, nx)``.
 Weights are ``[kz, ky, kx, C_in, C_out]``; the convolution is the dense ``out[q] = sum_o in[q*stride - pad + o] W[o]``
 evaluated only at the output sites: the input sites for a submanifold convolution, every site reached by an input
-for a strided one.
+for a strided one. The same module also runs on an ``spconv.SparseConvTensor`` (:mod:`fusion.ops.spconv_backend`).
 """
 from __future__ import annotations
 
@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 
 import torch
 from torch import nn
+
+from fusion.ops.spconv_backend import spconv_conv3d
 
 
 @dataclass
@@ -30,25 +32,35 @@ class SparseTensor:
         b, z, y, x = self.coords.unbind(1)
         return ((b * nz + z) * ny + y) * nx + x
 
+    def replace_feature(self, features: torch.Tensor) -> "SparseTensor":
+        """The same sites (and rule cache) with new features; spconv's ``SparseConvTensor`` has the same method."""
+        return SparseTensor(features, self.coords, self.shape, self.batch_size, self.rules)
+
     def dense(self) -> torch.Tensor:
         """``[B, C, nz, ny, nx]`` with zeros at inactive sites."""
-        nz, ny, nx = self.shape
-        out = self.features.new_zeros(self.batch_size, nz, ny, nx, self.features.shape[1])
-        b, z, y, x = self.coords.unbind(1)
-        out[b, z, y, x] = self.features
-        return out.permute(0, 4, 1, 2, 3)
+        return dense(self.features, self.coords, self.shape, self.batch_size)
+
+
+def dense(features: torch.Tensor, coords: torch.Tensor, shape, batch_size: int) -> torch.Tensor:
+    """``[B, C, nz, ny, nx]`` of ``features [V, C]`` at ``coords [V, 4]``, zeros at inactive sites."""
+    out = features.new_zeros(batch_size, *shape, features.shape[1])
+    b, z, y, x = coords.long().unbind(1)
+    out[b, z, y, x] = features
+    return out.permute(0, 4, 1, 2, 3)
 
 
 class SparseConv3d(nn.Module):
-    """Sparse convolution; ``submanifold=True`` keeps the input sites (stride 1, centred kernel)."""
+    """Sparse convolution; ``submanifold=True`` keeps the input sites (stride 1, centred kernel). Under spconv,
+    submanifold convolutions with the same ``indice_key`` share one rulebook (the torch path shares rules by itself)."""
 
     def __init__(self, in_channels: int, out_channels: int, kernel_size=3, stride=1, padding=None,
-                 submanifold: bool = False, bias: bool = False):
+                 submanifold: bool = False, bias: bool = False, indice_key: str | None = None):
         super().__init__()
         self.kernel_size = _triple(kernel_size)
         self.stride = _triple(stride)
         self.padding = tuple(k // 2 for k in self.kernel_size) if padding is None else _triple(padding)
         self.submanifold = submanifold
+        self.indice_key = indice_key
         if submanifold and (self.stride != (1, 1, 1) or any(k % 2 == 0 for k in self.kernel_size)):
             raise ValueError("a submanifold convolution needs stride 1 and an odd kernel")
         self.weight = nn.Parameter(torch.empty(*self.kernel_size, in_channels, out_channels))
@@ -61,7 +73,10 @@ class SparseConv3d(nn.Module):
             return shape
         return tuple((n + 2 * p - k) // s + 1 for n, p, k, s in zip(shape, self.padding, self.kernel_size, self.stride))
 
-    def forward(self, x: SparseTensor) -> SparseTensor:
+    def forward(self, x):
+        """A :class:`SparseTensor` through the torch path, an ``spconv.SparseConvTensor`` through spconv."""
+        if not isinstance(x, SparseTensor):
+            return spconv_conv3d(self, x)
         key = (self.kernel_size, self.stride, self.padding, self.submanifold)
         if key not in x.rules:
             x.rules[key] = self._rulebook(x)
