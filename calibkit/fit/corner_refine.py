@@ -94,6 +94,15 @@ def _saddle(params: np.ndarray, points: np.ndarray, derivatives: bool = False):
     return value, jacobian
 
 
+def window_radii(corners: np.ndarray, pattern, camera) -> np.ndarray:
+    """The saddle window radius (M,) px of each corner of one view, a measure of its precision.
+
+    A refined corner's error shrinks as its window grows (on renders 0.023 px RMS at 2-3 px radius, 0.009 px at
+    8-10 px); the fit weights each corner's residual by the square root of its radius, normalised over all views
+    (weights proportional to the radius over-weight the large windows: one lens of the 203° benchmark got worse)."""
+    return _start(_local_geometry(camera, corners, pattern)[2])[1]
+
+
 def refine_corners(image: np.ndarray, corners: np.ndarray, pattern, camera) -> np.ndarray:
     """Refined corners (M, 2) of one view: ``image`` (H, W) 8-bit grey, ``corners`` (M, 2) pixels in pattern order,
     ``camera`` the current model of the lens (any calibkit camera)."""

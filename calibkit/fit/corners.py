@@ -90,6 +90,15 @@ def check_grid(corners: np.ndarray, pattern) -> str:
     return ""
 
 
+def _outside(gray: np.ndarray, corners: np.ndarray) -> str:
+    """Why the corners are unusable because some lie outside the image ("" when all are inside): a board mapped
+    back from the rectified patch can reach past the image edge."""
+    height, width = gray.shape
+    if np.all((corners >= 0) & (corners <= [width - 1, height - 1])):
+        return ""
+    return "board reaches outside the image"
+
+
 def _textured_direction(gray: np.ndarray, approx: calibkit.OCam):
     """Mean ray and angular radius (rad) of the high-contrast region, or None when the image has none."""
     valid = cv2.erode((gray > 0).astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool)
@@ -157,11 +166,11 @@ def detect_corners(gray: np.ndarray, pattern, approx: calibkit.OCam | None = Non
         corners = None
     if corners is None:
         return Detection(None, "", f"no complete {pattern[0]}x{pattern[1]} board found")
-    reason = check_grid(corners, pattern)
+    reason = check_grid(corners, pattern) or _outside(gray, corners)
     if reason:
         return Detection(None, "", reason)
     corners = _refine(gray, corners, pattern)
-    reason = check_grid(corners, pattern)
+    reason = check_grid(corners, pattern) or _outside(gray, corners)
     if reason:
         return Detection(None, "", reason)
     return Detection(canonical_order(gray, corners, pattern), method, "")

@@ -12,11 +12,12 @@ MIN_VIEWS = 3
 
 
 def fit_ocam(board: np.ndarray, pixels: np.ndarray, width: int, height: int, order: int = 4,
-             centre=None, loss: str = "huber") -> OCamFit:
+             centre=None, loss: str = "huber", weights=None) -> OCamFit:
     """Calibrate an OCam model from ``pixels`` (V, M, 2) (u = column, v = row) of ``board`` points (M, 3), z = 0.
 
     Needs no initial guess: the centre starts at the image centre (or ``centre`` = (u, v)), the polynomial and the
-    poses come from Scaramuzza's linear method; ``invpol`` is fitted over the observed field of view.
+    poses come from Scaramuzza's linear method; ``invpol`` is fitted over the observed field of view.  ``weights``
+    (V, M), relative inverse standard deviations of the corners, weight the joint refinement's residuals.
     """
     pixels = np.asarray(pixels, dtype=float)
     board = np.asarray(board, dtype=float)
@@ -30,7 +31,7 @@ def fit_ocam(board: np.ndarray, pixels: np.ndarray, width: int, height: int, ord
     sensor_views = [np.stack([view[:, 1] - v0, view[:, 0] - u0], axis=1) for view in pixels]
     ss, rotations, translations = linear_ocam(board[:, :2], sensor_views, order)
     start = OCam(ss=ss, invpol=(), xc=v0, yc=u0, c=1.0, d=0.0, e=0.0, width=width, height=height)
-    fit = refine_ocam(start, rotations, translations, board, pixels, order=order, loss=loss)
+    fit = refine_ocam(start, rotations, translations, board, pixels, order=order, loss=loss, weights=weights)
     observed, fold = _radii(fit.camera, pixels)
     if fold < observed:
         start_observed, start_fold = _radii(start, pixels)

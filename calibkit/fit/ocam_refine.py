@@ -105,10 +105,13 @@ def _solve(residual, vector, shared, bounds, loss):
 
 
 def refine_ocam(initial: OCam, rotations, translations, board: np.ndarray, pixels: np.ndarray,
-                order: int = 4, loss: str = "huber") -> OCamFit:
+                order: int = 4, loss: str = "huber", weights=None) -> OCamFit:
     """Refine ``initial`` (whose stretch is taken symmetrised) and the poses on corners ``pixels`` (V, M, 2) of
-    ``board`` points (M, 3)."""
+    ``board`` points (M, 3), residuals weighted by ``weights`` (V, M) (default 1); the reported RMS values are of
+    the unweighted pixel residuals, the covariance is the weighted fit's."""
     views, points = pixels.shape[:2]
+    weights = np.ones((views, points)) if weights is None else np.asarray(weights, dtype=float)
+    pixel_weights, ray_weights = (np.repeat(weights[..., None], k, -1).ravel() for k in (2, 3))
     poses = np.concatenate([np.concatenate([Rotation.from_matrix(r).as_rotvec(), t])
                             for r, t in zip(rotations, translations)])
     scaled = np.asarray(initial.ss[2:order + 1]) * RADIUS_UNIT ** np.arange(2, order + 1)
@@ -120,15 +123,17 @@ def refine_ocam(initial: OCam, rotations, translations, board: np.ndarray, pixel
     upper[4] = -1e-6  # a0 < 0
     bounds = (lower, upper)
     scale = -initial.ss[0]
-    angular = _solve(lambda x: _angular_residuals(x, order, board, pixels, scale), vector, shared, bounds, loss)
-    pixel = _solve(lambda x: _pixel_residuals(x, order, board, pixels), angular.x, shared, bounds, loss)
+    angular = _solve(lambda x: _angular_residuals(x, order, board, pixels, scale) * ray_weights, vector, shared,
+                     bounds, loss)
+    pixel = _solve(lambda x: _pixel_residuals(x, order, board, pixels) * pixel_weights, angular.x, shared, bounds,
+                   loss)
     xc, yc, c, d, ss, fitted_poses = _unpack(pixel.x, order, views)
     camera = OCam(ss=tuple(ss), invpol=(), xc=xc, yc=yc, c=c, d=d, e=d, width=initial.width,
                   height=initial.height)
-    residual = pixel.fun.reshape(views, points, 2)
+    residual = pixel.fun.reshape(views, points, 2) / weights[..., None]
     squared = np.sum(residual ** 2, axis=-1)
     dof = max(residual.size - pixel.x.size, 1)
-    sigma0 = float(np.sqrt(np.sum(residual ** 2) / dof))
+    sigma0 = float(np.sqrt(np.sum(pixel.fun ** 2) / dof))
     covariance = np.linalg.pinv(pixel.jac.T @ pixel.jac) * sigma0 ** 2
     std = np.sqrt(np.clip(np.diag(covariance), 0, None))
     intrinsic_std = np.where(std[:shared] > 0, std[:shared], np.nan)

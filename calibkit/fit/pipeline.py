@@ -15,13 +15,14 @@ from tqdm import tqdm
 import calibkit
 from calibkit.cli_support import UserError, atomic_write_text
 from calibkit.errors import CalibrationError
-from calibkit.fit.corner_refine import refine_corners
+from calibkit.fit.corner_refine import refine_corners, window_radii
 from calibkit.fit.corners import board_points, detect_corners
 from calibkit.fit.images import collect_images, read_grey
 from calibkit.fit.dual import BACK_TO_BACK, LENSES, rig_from_shared_views, split_dual
 from calibkit.fit.mei import fit_mei
 from calibkit.fit.ocam import MIN_VIEWS, fit_ocam
 from calibkit.fit.report import write_report
+from calibkit.models.ocam import polynomial, polynomial_derivative
 
 OCAM_TO_OPENCV = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # native OCam axes -> OpenCV
 OUTLIER_VIEW_FACTOR = 3.0  # a view whose RMS exceeds this multiple of the median is reported
@@ -29,6 +30,7 @@ OUTLIER_CORNER_SIGMAS = 5.0
 REFINE_PASSES = 2  # model-based corner refinement followed by a refit, after the fit on cv2.cornerSubPix corners
 DEFAULT_ORDER = 4  # OCam taylor order of the fits that drive the corner refinement
 ORDER_CHOICES = (3, 4, 5, 6)  # taylor orders compared when none is given
+INVPOL_TOLERANCES_PX = (0.01, 0.001, 0.0001)  # invpol fit tolerances tried until the polynomial is monotonic
 
 
 @dataclasses.dataclass
@@ -46,6 +48,7 @@ class LensResult:
     rejected: list  # (file, reason) of the images without a usable board
     methods: list  # detection method of each used view
     order: int | None = None  # OCam taylor order (None for MEI)
+    weights: np.ndarray | None = None  # (V, M) corner weights of the OCam fit (None: unweighted)
 
     @property
     def outlier_views(self) -> list:
@@ -84,10 +87,11 @@ def _ocam_residuals(fit, board, pixels):
     return uv - pixels
 
 
-def _fit_model(model, board, pixels, size, order):
-    """(fit, camera, residuals (V, M, 2)) of ``model`` on corners ``pixels`` (V, M, 2)."""
+def _fit_model(model, board, pixels, size, order, weights=None):
+    """(fit, camera, residuals (V, M, 2)) of ``model`` on corners ``pixels`` (V, M, 2) (OCam: residuals weighted by
+    ``weights`` (V, M))."""
     if model == "ocam":
-        fit = fit_ocam(board, pixels, *size, order=order)
+        fit = fit_ocam(board, pixels, *size, order=order, weights=weights)
         return fit, fit.camera, _ocam_residuals(fit, board, pixels)
     fit = fit_mei(board, pixels, *size)
     return fit, fit.camera, fit.residuals
@@ -98,13 +102,14 @@ def _lens_image(path, name: str) -> np.ndarray:
     return grey if name == "camera" else split_dual(grey)[name]
 
 
-def choose_order(board, pixels, size) -> int:
+def choose_order(board, pixels, size, weights=None) -> int:
     """The OCam taylor order of ``ORDER_CHOICES`` with the lowest Bayesian information criterion
-    ``N ln(RSS / N) + k ln N`` on corners ``pixels`` (V, M, 2) (N residual components, k parameters)."""
+    ``N ln(RSS / N) + k ln N`` on corners ``pixels`` (V, M, 2) (N residual components, k parameters; fits weighted
+    by ``weights`` (V, M), RSS unweighted)."""
     scores = {}
     for order in ORDER_CHOICES:
         try:
-            fit = fit_ocam(board, pixels, *size, order=order)
+            fit = fit_ocam(board, pixels, *size, order=order, weights=weights)
         except CalibrationError:
             continue
         count = pixels.size
@@ -117,8 +122,9 @@ def choose_order(board, pixels, size) -> int:
 
 def fit_lens(name, model, detections, board, pattern, size, order, fov_deg) -> LensResult:
     """Fit ``model`` ("ocam" or "mei") to the accepted detections of one lens, refining the corners on the
-    fitted model (:mod:`calibkit.fit.corner_refine`) and refitting ``REFINE_PASSES`` times; ``order`` None picks
-    the OCam order by :func:`choose_order` on the refined corners."""
+    fitted model (:mod:`calibkit.fit.corner_refine`) and refitting ``REFINE_PASSES`` times (OCam: weighted by the
+    square root of each corner's refinement window radius, :func:`window_radii`); ``order`` None picks the OCam
+    order by :func:`choose_order` on the refined corners."""
     used = [(path, d) for path, d in detections if d.corners is not None]
     rejected = [(path, d.reason) for path, d in detections if d.corners is None]
     if len(used) < MIN_VIEWS:
@@ -128,25 +134,31 @@ def fit_lens(name, model, detections, board, pattern, size, order, fov_deg) -> L
     working = order or DEFAULT_ORDER
     fit, camera, residuals = _fit_model(model, board, pixels, size, working)
     images = [_lens_image(path, name) for path, _ in used]
+    weights = None
     for _ in range(REFINE_PASSES):
         pixels = np.array([refine_corners(image, view, pattern, camera) for image, view in zip(images, pixels)])
-        fit, camera, residuals = _fit_model(model, board, pixels, size, working)
+        if model == "ocam":
+            radii = np.array([window_radii(view, pattern, camera) for view in pixels])
+            weights = np.sqrt(radii / np.mean(radii))  # RMS 1
+        fit, camera, residuals = _fit_model(model, board, pixels, size, working, weights)
     if model == "ocam":
         if order is None:
-            order = choose_order(board, pixels, size)
+            order = choose_order(board, pixels, size, weights)
             if order != working:
-                fit, camera, residuals = _fit_model(model, board, pixels, size, order)
-        camera = _full_range_invpol(camera, fov_deg, pixels)
+                fit, camera, residuals = _fit_model(model, board, pixels, size, order, weights)
+        camera = full_range_invpol(camera, fov_deg, pixels)
     else:
         order = None
     squared = np.sum(residuals ** 2, axis=-1)
     return LensResult(name, camera, [p for p, _ in used], pixels, residuals, float(np.sqrt(squared.mean())),
                       np.sqrt(squared.mean(1)), list(fit.parameter_names), np.asarray(fit.parameter_std),
-                      bool(fit.converged), rejected, [d.method for _, d in used], order)
+                      bool(fit.converged), rejected, [d.method for _, d in used], order, weights)
 
 
-def _full_range_invpol(camera: calibkit.OCam, fov_deg: float, pixels) -> calibkit.OCam:
-    """Refit ``invpol`` up to the lens's nominal half field of view (or the observed radius, if larger)."""
+def full_range_invpol(camera: calibkit.OCam, fov_deg: float, pixels) -> calibkit.OCam:
+    """Refit ``invpol`` up to the lens's nominal half field of view (or the observed radius, if larger), checked to
+    be monotonic there (radius increasing with the incidence angle); a non-monotonic fit is refitted at tighter
+    tolerances, and a lens whose fitted model folds before the range ends keeps the range up to the fold."""
     x, y = camera._sensor_from_pixel(pixels[..., 0], pixels[..., 1])
     observed = float(np.max(np.hypot(x, y)))
     theta = np.radians(fov_deg / 2)
@@ -155,7 +167,20 @@ def _full_range_invpol(camera: calibkit.OCam, fov_deg: float, pixels) -> calibki
     if valid:
         ex, ey = camera._sensor_from_pixel(edge[0], edge[1])
         nominal = float(np.hypot(ex, ey))
-    return camera.with_fitted_invpol(rho_limit=min(max(observed * 1.05, nominal), camera.rho_max))
+    limit = min(max(observed * 1.05, nominal), camera.rho_max)
+    for tolerance in INVPOL_TOLERANCES_PX:
+        fitted = camera.with_fitted_invpol(tolerance, rho_limit=limit)
+        if invpol_is_monotonic(fitted, limit):
+            return fitted
+    raise CalibrationError(f"invpol: no monotonic inverse polynomial up to sensor radius {limit:.1f} px")
+
+
+def invpol_is_monotonic(camera: calibkit.OCam, rho_limit: float) -> bool:
+    """Whether ``camera.invpol`` increases strictly over the incidence angles of sensor radii ``[0, rho_limit]``."""
+    rho = np.linspace(0.0, rho_limit, 4000)
+    theta = np.arctan2(polynomial(camera.ss, rho), rho)  # OCam's elevation angle, increasing with rho
+    slope = polynomial_derivative(camera.invpol, theta)
+    return bool(np.all(slope > 0))
 
 
 def write_outputs(out: Path, model: str, results: list[LensResult], rig: dict | None) -> None:

@@ -106,8 +106,9 @@ def test_fit_ocam_command_recovers_the_lens(single_set, single_fit):
     assert written.ss == pytest.approx(fitted.ss, rel=1e-15) and written.xc == fitted.xc
     centre_true, _ = truth.project(np.array([0.0, 0.0, 1.0]))
     centre_fit, _ = fitted.project(np.array([0.0, 0.0, 1.0]))
-    assert np.linalg.norm(centre_fit - centre_true) < 0.12  # 0.04 px with the model-based corner refinement
-    # 8 small boards at 400 px; cornerSubPix's ~0.07 px corner bias alone gave up to 0.25°, refined corners 0.05°.
+    assert np.linalg.norm(centre_fit - centre_true) < 0.12  # 0.03 px with refined, window-weighted corners
+    # 8 small boards at 400 px; cornerSubPix's ~0.07 px corner bias alone gave up to 0.25°, refined corners 0.05°,
+    # refined corners weighted by their window radius 0.025° (also over the full 220°).
     errors = ray_errors_deg(truth, fitted, 200.0)
     assert errors.max() < 0.1, errors.max(1)
     # invpol covers the whole nominal field of view and matches the exact projection there.

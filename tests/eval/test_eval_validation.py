@@ -98,7 +98,7 @@ def test_sample_level_problems(scene):
         parse_submission(no_meta, CONFIG)
     not_a_box = corrupted(submission, token, 0, "translation", None)
     not_a_box["results"][token][0] = [1, 2, 3]
-    with pytest.raises(eval.EvalInputError, match=rf"box 0, field '\(box\)': must be a JSON object"):
+    with pytest.raises(eval.EvalInputError, match=r"box 0, field '\(box\)': must be a JSON object"):
         parse_submission(not_a_box, CONFIG)
 
 
