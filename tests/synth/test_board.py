@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
+from calibkit.fit.corner_refine import refine_corners
 from converters.synth.board import random_board_pose, render_board, write_board_set
 
 
@@ -28,6 +29,21 @@ def test_rendered_corners_coincide_with_projected_ground_truth():
     # The rendering is unbiased to < 0.05 px; single corners scatter by the image noise (sigma 1.5 grey levels).
     assert np.all(np.abs(np.median(errors, axis=0)) < 0.05)
     assert np.median(np.linalg.norm(errors, axis=1)) < 0.1
+
+
+def test_every_corner_within_five_hundredths_of_a_pixel_under_saddle_refinement():
+    """calibkit's model-based refinement (a blurred-saddle fit, which models the image noise rather than following
+    it) puts every rendered corner of whole boards within 0.05 px of its projected ground truth."""
+    camera = calibkit.OCam.equidistant(500, 500, 200.0)
+    table = calibkit.ray_table(camera)
+    rng = np.random.default_rng(2)
+    errors = []
+    while len(errors) < 3 * 35:
+        view = render_board(camera, random_board_pose(camera, table, (7, 5), 0.04, rng), (7, 5), 0.04, rng, table)
+        if view.visible.all():
+            start = view.corners + rng.uniform(-0.3, 0.3, view.corners.shape)
+            errors += list(np.linalg.norm(refine_corners(view.image, start, (7, 5), camera) - view.corners, axis=1))
+    assert np.max(errors) < 0.05
 
 
 def _corner_spacing(corners, pattern):
