@@ -1,34 +1,54 @@
-"""End to end through the CLI: a tiny GA-HF overfits a 4-frame store to car AP >= 0.9 (decode + eval package)."""
+"""End to end through the CLIs: a tiny GA-HF overfits 4 frames of a simulated KITTI-360 replica to car AP >= 0.9.
+
+The replica is written by the simulator (``convertkit synth kitti360``) and converted by the real converter
+(``convertkit kitti360``); training and inference go through ``fusionkit train`` / ``fusionkit test`` (decode
+included) and the score through the eval package. The toy store of ``fusion_store`` serves the figure and
+user-error tests below, which need its known tokens, image sizes and box counts.
+"""
 import csv
 import json
 import shutil
 
 import pytest
 
-from eval.api import evaluate
+from converters.cli import main as convertkit
+from eval.api import evaluate, resolve_config
 from fusion.cli import main
 from fusion.configs import TRAINING
 from fusion.training.checkpoint import load_checkpoint
 from fusion_store import write_store
 from test_fusion_image_crop import crop_store
 
+# 8 frames make two annotation windows, so kitti360_train holds frames 0-3; seed 2 puts 18 cars (4-5 a frame)
+# within 12 m of the ego in them (of 49 within the preset's 50 m), where the tiny grid sees them
+REPLICA = ["--frames", "8", "--seed", "2", "--scale", "0.25"]
+TRAIN_SPLIT = "kitti360_train"
+TINY_CAR_RANGE = 12.0  # m: the tiny grid spans +-12.8 m (51.2 / 4); the preset's 50 m car range is the full grid's
+
 
 @pytest.fixture(scope="module")
-def trained(tmp_path_factory):
-    """A tiny GA-HF trained for 60 steps on a 4-frame store through ``fusionkit train``."""
-    root = tmp_path_factory.mktemp("overfit")
+def replica_trained(tmp_path_factory):
+    """A tiny GA-HF trained for 60 steps on the 4 training frames of a converted replica, via ``fusionkit train``."""
+    root = tmp_path_factory.mktemp("overfit-replica")
+    assert convertkit(["synth", "kitti360", str(root / "replica"), *REPLICA, "--quiet"]) == 0
     store = root / "store"
-    write_store(store, scenes=(("toy_a", 4),), cars=2, seed=3)
+    assert convertkit(["kitti360", str(root / "replica"), str(store), "--quiet"]) == 0
     run = root / "run"
     assert main(["train", "--config", "ga_hf_c", "--dataset", "kitti360", "--size", "tiny", "--data", str(store),
-                 "--out", str(run), "--split", "toy_a", "--max-steps", "60", "--batch-size", "4", "--lr", "3e-3",
+                 "--out", str(run), "--split", TRAIN_SPLIT, "--max-steps", "60", "--batch-size", "4", "--lr", "3e-3",
                  "--warmup-steps", "0", "--no-augment", "--precise-bn", "1", "--validate-every", "30",
-                 "--val-split", "toy_a"]) == 0
+                 "--val-split", TRAIN_SPLIT]) == 0
     return root, store, run / "checkpoint.pt"
 
 
-def test_tiny_ga_hf_overfits_four_frames_through_train_test_and_eval(trained):
-    root, store, checkpoint = trained
+def test_tiny_ga_hf_overfits_four_replica_frames_through_train_test_and_eval(replica_trained):
+    """Car AP >= 0.9 on the 4 frames it was trained on, through ``fusionkit test`` and ``eval.evaluate``.
+
+    The ``tiny`` BEV grid covers only +-12.8 m while the replica's cars lie 4-50 m out, so the kitti360 preset is
+    evaluated with its car ``class_range`` overridden to 12 m (the eval package's config override); every other
+    setting is the preset's. At the preset's 50 m most cars lie outside the grid and the AP stays far lower.
+    """
+    root, store, checkpoint = replica_trained
     assert (checkpoint.parent / "losses.png").exists()
     with open(checkpoint.parent / "losses.csv") as handle:
         rows = list(csv.DictReader(handle))
@@ -36,14 +56,37 @@ def test_tiny_ga_hf_overfits_four_frames_through_train_test_and_eval(trained):
     assert [int(row["step"]) for row in validated] == [30, 60]  # in-process validation through the eval package
     # (before the final precise-BN pass the running statistics are still far off, so no accuracy is asked here)
     assert all(0 <= float(row[key]) <= 1 for row in validated for key in ("val/mAP", "val/NDS", "val/NDS_3"))
+    tables = store / "v1.0-kitti360"
+    (scene_name,) = json.loads((tables / "splits.json").read_text())[TRAIN_SPLIT]  # one annotation window
+    (scene,) = [s for s in json.loads((tables / "scene.json").read_text()) if s["name"] == scene_name]
+    tokens = sorted(s["token"] for s in json.loads((tables / "sample.json").read_text())
+                    if s["scene_token"] == scene["token"])
     results = root / "results.json"
-    assert main(["test", "--checkpoint", str(checkpoint), "--data", str(store), "--split", "toy_a",
+    assert main(["test", "--checkpoint", str(checkpoint), "--data", str(store), "--split", TRAIN_SPLIT,
                  "--out", str(results)]) == 0
     submission = json.loads(results.read_text())
-    assert sorted(submission["results"]) == [f"toy_a-{k}" for k in range(4)]
-    result = evaluate(str(store), submission, preset="kitti360", split="toy_a")
+    assert len(tokens) == 4 and sorted(submission["results"]) == tokens
+    ranges = dict(resolve_config("kitti360").class_range, car=TINY_CAR_RANGE)
+    result = evaluate(str(store), submission, preset="kitti360", config={"class_range": ranges}, split=TRAIN_SPLIT)
+    assert result.counts()["gt"]["car"] >= 4  # enough cars inside the grid for the AP to mean something
     assert result.mean_dist_aps["car"] >= 0.9
     assert result.label_tp_errors["car"]["trans_err"] < 0.5
+    full_range = evaluate(str(store), submission, preset="kitti360", split=TRAIN_SPLIT)
+    assert full_range.counts()["gt"]["car"] > 2 * result.counts()["gt"]["car"]
+    assert full_range.mean_dist_aps["car"] < 0.6  # 0.42 when written: the cars beyond the grid are never found
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """A tiny GA-HF trained for 5 steps on a 4-frame toy store, for the figure and user-error tests."""
+    root = tmp_path_factory.mktemp("overfit")
+    store = root / "store"
+    write_store(store, scenes=(("toy_a", 4),), cars=2, seed=3)
+    run = root / "run"
+    assert main(["train", "--config", "ga_hf_c", "--dataset", "kitti360", "--size", "tiny", "--data", str(store),
+                 "--out", str(run), "--split", "toy_a", "--max-steps", "5", "--batch-size", "4", "--lr", "3e-3",
+                 "--warmup-steps", "0", "--no-augment", "--precise-bn", "1"]) == 0
+    return root, store, run / "checkpoint.pt"
 
 
 def test_attention_and_show_figures(trained, capsys):
