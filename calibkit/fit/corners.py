@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 
 import calibkit
+from calibkit.fit.corner_refine import tangent_frames
 
 SB_FLAGS = cv2.CALIB_CB_ACCURACY
 PATCH_SIZE = 480  # px, rectified patch side
@@ -120,11 +121,7 @@ def _textured_direction(gray: np.ndarray, approx: calibkit.OCam):
 
 def _patch_camera(direction: np.ndarray, half_fov: float):
     """Rotation (columns = patch x, y, z in the camera frame) and focal length of a perspective patch."""
-    helper = np.array([0.0, 1.0, 0.0]) if abs(direction[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
-    x_axis = np.cross(helper, direction)
-    x_axis /= np.linalg.norm(x_axis)
-    rotation = np.stack([x_axis, np.cross(direction, x_axis), direction], 1)
-    return rotation, (PATCH_SIZE / 2) / np.tan(half_fov)
+    return tangent_frames(direction[None])[0], (PATCH_SIZE / 2) / np.tan(half_fov)
 
 
 def detect_rectified(gray: np.ndarray, pattern, approx: calibkit.OCam):

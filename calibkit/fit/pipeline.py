@@ -102,22 +102,25 @@ def _lens_image(path, name: str) -> np.ndarray:
     return grey if name == "camera" else split_dual(grey)[name]
 
 
-def choose_order(board, pixels, size, weights=None) -> int:
-    """The OCam taylor order of ``ORDER_CHOICES`` with the lowest Bayesian information criterion
+def choose_order(board, pixels, size, weights=None, known=None):
+    """(order, fit): the OCam taylor order of ``ORDER_CHOICES`` with the lowest Bayesian information criterion
     ``N ln(RSS / N) + k ln N`` on corners ``pixels`` (V, M, 2) (N residual components, k parameters; fits weighted
-    by ``weights`` (V, M), RSS unweighted)."""
-    scores = {}
+    by ``weights`` (V, M), RSS unweighted) and its fit; ``known`` {order: fit} holds fits already made on the same
+    corners and weights."""
+    fits = dict(known or {})
     for order in ORDER_CHOICES:
-        try:
-            fit = fit_ocam(board, pixels, *size, order=order, weights=weights)
-        except CalibrationError:
-            continue
-        count = pixels.size
-        parameters = len(fit.parameter_names) + 6 * len(pixels)
-        scores[order] = count * np.log(fit.rms_px ** 2 / 2) + parameters * np.log(count)
+        if order not in fits:
+            try:
+                fits[order] = fit_ocam(board, pixels, *size, order=order, weights=weights)
+            except CalibrationError:
+                continue
+    count = pixels.size
+    scores = {order: count * np.log(fit.rms_px ** 2 / 2) + (len(fit.parameter_names) + 6 * len(pixels))
+              * np.log(count) for order, fit in fits.items() if order in ORDER_CHOICES}
     if not scores:
         raise CalibrationError(f"corners: no OCam order of {ORDER_CHOICES} gives a valid lens")
-    return min(scores, key=scores.get)
+    best = min(scores, key=scores.get)
+    return best, fits[best]
 
 
 def fit_lens(name, model, detections, board, pattern, size, order, fov_deg) -> LensResult:
@@ -143,9 +146,8 @@ def fit_lens(name, model, detections, board, pattern, size, order, fov_deg) -> L
         fit, camera, residuals = _fit_model(model, board, pixels, size, working, weights)
     if model == "ocam":
         if order is None:
-            order = choose_order(board, pixels, size, weights)
-            if order != working:
-                fit, camera, residuals = _fit_model(model, board, pixels, size, order, weights)
+            order, fit = choose_order(board, pixels, size, weights, {working: fit})
+            camera, residuals = fit.camera, _ocam_residuals(fit, board, pixels)
         camera = full_range_invpol(camera, fov_deg, pixels)
     else:
         order = None
@@ -194,11 +196,12 @@ def write_outputs(out: Path, model: str, results: list[LensResult], rig: dict | 
         atomic_write_text(out / "rig.json", json.dumps(rig, indent=2) + "\n")
 
 
-def estimate_rig(results: dict, detections: dict, board, pattern) -> dict:
-    """rig.json content: front_from_rear from boards seen whole by both lenses, else the nominal layout."""
+def estimate_rig(results: dict, board, pattern) -> dict:
+    """rig.json content: front_from_rear from boards seen whole by both lenses (their refined corners), else the
+    nominal layout."""
     cameras = {lens: results[lens].camera for lens in LENSES}
-    shared = [(f.corners, r.corners) for (_, f), (_, r) in zip(detections["front"], detections["rear"])
-              if f.corners is not None and r.corners is not None]
+    refined = {lens: dict(zip(results[lens].files, results[lens].pixels)) for lens in LENSES}
+    shared = [(corners, refined["rear"][path]) for path, corners in refined["front"].items() if path in refined["rear"]]
     document = {"frame": "front_from_rear maps rear-lens camera points (OpenCV axes) into the front lens's frame",
                 "views_seen_by_both": len(shared)}
     if (pattern[0] + pattern[1]) % 2 == 0 and shared:
@@ -224,7 +227,7 @@ def run(paths, pattern, square: float, model: str = "ocam", dual: bool = False, 
     detections, size = detect_all(files, pattern, dual, fov_deg, progress)
     results = {lens: fit_lens(lens, model, found, board, pattern, size, order, fov_deg)
                for lens, found in detections.items()}
-    rig = estimate_rig(results, detections, board, pattern) if dual else None
+    rig = estimate_rig(results, board, pattern) if dual else None
     out.mkdir(parents=True, exist_ok=True)
     write_outputs(out, model, list(results.values()), rig)
     write_report(out, model, list(results.values()), rig)

@@ -94,4 +94,4 @@ def test_order_is_chosen_by_the_information_criterion(true_order):
     points = board(8, 6)
     clean = observe(truth, points, 6, rng)
     pixels = clean + rng.normal(0, 0.02, clean.shape)
-    assert choose_order(points, pixels, (1024, 768)) == true_order
+    assert choose_order(points, pixels, (1024, 768))[0] == true_order
