@@ -230,8 +230,7 @@ def convert_scene(root: Path, out: Path, plan: ScenePlan, options: Options) -> S
                 raise
             result.skipped.append({"scene": plan.name, "frame": frame_id, "error": str(error)})
             continue
-        mounted = np.linalg.inv(lidar_poses[frame]) @ np.array([camera_poses[ch][frame] for ch in images]) @ \
-            SENSOR_FROM_CAMERA
+        mounted = np.array([lidar_from_camera(lidar_poses, camera_poses[ch], frame) for ch in images])
         if not rig:
             rig = dict(zip(images, mounted))
         moved = ~np.isclose(mounted[:, :3], np.array(list(rig.values()))[:, :3], atol=1e-4).all(axis=(1, 2))
