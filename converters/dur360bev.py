@@ -31,7 +31,7 @@ from calibkit.cli_support import UserError
 from converters.boxes import box_transforms, count_points_in_boxes
 from converters.image_crop import crop_window, cropped_record, cut_window
 from converters.kitti360_source import read_timestamps
-from converters.nuscenes_store import (attribute_rows, category_rows, link_chain, log_and_map, pose_record,
+from converters.nuscenes_store import (attribute_rows, category_rows, chained_frame_tables, log_and_map, pose_record,
                                        pose_records, token)
 from converters.rotations import matrix_quaternions, yawed_quaternions
 from converters.sensor_files import LIDAR_RECORD, store_image, write_lidar
@@ -308,12 +308,7 @@ def frame_tables(scene_token: str, frames: list[tuple], poses: list, stamps: dic
                 "ego_pose_token": pose_token, "calibrated_sensor_token": token("calibrated_sensor", DATASET, channel),
                 "filename": filename(channel, stem), "fileformat": fileformat, "width": width, "height": height,
                 "timestamp": time_us, "is_key_frame": True})
-    link_chain(samples)
-    sample_data = []
-    for rows in chains.values():
-        link_chain(rows)
-        sample_data.extend(rows)
-    return {"sample": samples, "sample_data": sample_data, "ego_pose": ego_poses}
+    return chained_frame_tables(samples, chains, ego_poses)
 
 
 def annotation_tables(frames: list, poses: list) -> dict:

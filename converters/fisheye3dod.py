@@ -21,8 +21,8 @@ import numpy as np
 import calibkit
 from converters.boxes import box_transforms, count_points_in_boxes
 from converters.image_crop import crop_window, cropped_record, read_window
-from converters.nuscenes_store import (attribute_rows, category_rows, link_chain, log_and_map, pose_record,
-                                       pose_records, token)
+from converters.nuscenes_store import (attribute_rows, category_rows, chained_frame_tables, link_chain, log_and_map,
+                                       pose_record, pose_records, token)
 from converters.rotations import matrix_quaternions, yawed_quaternions
 from converters.sensor_files import store_image, write_lidar
 from converters.work import BadInput, Options, SceneResult, ScenePlan, read_scan_records, read_text
@@ -300,12 +300,7 @@ def frame_tables(plan: ScenePlan, scene_token: str, frames: list[str], lidar_pos
                 "ego_pose_token": pose_token, "calibrated_sensor_token": cs_token,
                 "filename": camera_filename(plan.source, channel, frame_id), "fileformat": fileformat,
                 "width": width, "height": height, "timestamp": stamp, "is_key_frame": True})
-    link_chain(samples)
-    sample_data = []
-    for rows in chains.values():
-        link_chain(rows)
-        sample_data.extend(rows)
-    return {"sample": samples, "sample_data": sample_data, "ego_pose": ego_poses}
+    return chained_frame_tables(samples, chains, ego_poses)
 
 
 def annotation_tables(folder: Path, instances: dict) -> dict:

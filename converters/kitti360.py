@@ -28,8 +28,8 @@ from calibkit.io.kitti360_calib import read_transforms
 from converters.boxes import box_parameters, count_points_in_boxes
 from converters.image_crop import crop_window, cropped_record, read_window
 from converters.kitti360_source import BadInput, read_bboxes, read_poses, read_scan, read_timestamps, read_windows
-from converters.nuscenes_store import (attribute_rows, category_rows, link_chain, log_and_map, pose_record,
-                                       pose_records, token)
+from converters.nuscenes_store import (attribute_rows, category_rows, chained_frame_tables, link_chain, log_and_map,
+                                       pose_record, pose_records, token)
 from converters.rotations import yawed_quaternions
 from converters.sensor_files import store_image, write_lidar
 from converters.work import Options, SceneResult, ScenePlan
@@ -303,12 +303,7 @@ def frame_tables(sequence: str, scene_token: str, frames: list[int], data: Seque
                 "ego_pose_token": pose_token, "calibrated_sensor_token": calibrated[channel], "filename": filename,
                 "fileformat": fileformat, "width": width, "height": height, "timestamp": time_us,
                 "is_key_frame": True})
-    link_chain(samples)
-    sample_data = []
-    for rows in chains.values():
-        link_chain(rows)
-        sample_data.extend(rows)
-    return {"sample": samples, "sample_data": sample_data, "ego_pose": ego_poses}
+    return chained_frame_tables(samples, chains, ego_poses)
 
 
 def annotation_tables(scene_name: str, instances: dict, data: SequenceData) -> dict:

@@ -67,6 +67,15 @@ def link_chain(rows: list[dict]) -> None:
         row["next"] = rows[index + 1]["token"] if index + 1 < len(rows) else ""
 
 
+def chained_frame_tables(samples: list[dict], chains: dict[str, list[dict]], ego_poses: list[dict]) -> dict:
+    """sample, sample_data and ego_pose tables of a scene: samples and each channel's readings ``chains`` chained
+    in order."""
+    link_chain(samples)
+    for rows in chains.values():
+        link_chain(rows)
+    return {"sample": samples, "sample_data": [row for rows in chains.values() for row in rows], "ego_pose": ego_poses}
+
+
 def category_rows(names, descriptions: dict[str, str] | None = None) -> list[dict]:
     return [{"token": token("category", n), "name": n, "description": (descriptions or {}).get(n, "")} for n in names]
 
