@@ -34,7 +34,7 @@ test: setup oracle
 bench: setup
 	$(VENV)/bin/python bench/cameras.py
 	$(VENV)/bin/python bench/extrinsics.py
-	$(VENV)/bin/python bench/convert.py --frames 40 --scale 0.5
+	$(VENV)/bin/python bench/convert.py
 	$(VENV)/bin/python bench/synth.py
 	$(VENV)/bin/python bench/eval_vs_devkit.py
 

@@ -1,18 +1,22 @@
 """Benchmark: conversion frames per second of each converter with 1 and 2 workers against the I/O floor.
 
-For each dataset a replica is simulated once (``--frames`` frames at ``--scale``); the floor is measured in the same
-run as reading every source scan and writing it back to a scratch folder. Printed per converter: frames/s with 1 and
-2 workers, time / floor time (target <= 2), the 2-worker speed-up (target near 2; the work unit is a scene, so
-the speed-up is bounded by the number and balance of scenes, and by the machine's own 2-process scaling, measured
-first) and the CPU seconds of each run (this process and its workers: equal CPU means no parallel overhead, whatever
-the machine's load). KITTI-360 images are linked, Fisheye3DOD's linked; Dur360BEV's hemispheres must be decoded from
-the dual-fisheye frame and encoded, so its line adds a second floor that also does that (read and decode every frame
-PNG, encode and write its two hemisphere PNGs) and the time against it.
-Run: ``.venv/bin/python bench/convert.py [--frames 24] [--scale 0.5]``.
+For each dataset a replica is simulated once (``--frames`` frames at ``--scale``, native size by default: the work per
+frame and the floor both grow with the scan size, the fixed cost of a run does not); ``--replicas DIR`` keeps the
+replicas for later runs. The floor is reading every source scan and writing it back to a scratch folder. The floor
+and the 1- and 2-worker conversions are measured ``--repeats`` times, interleaved and each after a sync so that all
+meet the same page-cache state, and the fastest of each counts. Printed per converter: frames/s with 1 and 2
+workers, time / floor time (target <= 2), the 2-worker speed-up (target near 2, bounded by the machine's own
+2-process scaling, measured first; workers take runs of a scene's frames, so it does not depend on the number of
+scenes) and the CPU seconds of each run (this process and its workers: equal CPU means no parallel overhead,
+whatever the machine's load). KITTI-360 and Fisheye3DOD images are linked; Dur360BEV's hemispheres must be decoded
+from the dual-fisheye frame and encoded, so its line adds a second floor that also does that (read and decode every
+frame PNG, encode and write its two hemisphere PNGs) and the time against it.
+Run: ``.venv/bin/python bench/convert.py [--frames 100] [--scale 1] [--replicas DIR] [--repeats 3]``.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import shutil
 import tempfile
@@ -69,6 +73,14 @@ def hemispheres_floor(replica: Path, pattern: str, scratch: Path) -> float:
     return time.perf_counter() - start
 
 
+def measured(step, scratch: Path):
+    """``step()`` after ``os.sync()``; the ``scratch`` folder it writes is removed afterwards."""
+    os.sync()
+    result = step()
+    shutil.rmtree(scratch)
+    return result
+
+
 def cpu_seconds() -> float:
     """User + system CPU seconds of this process and its finished children (the workers)."""
     own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -84,23 +96,32 @@ def timed_conversion(dataset: str, replica: Path, out: Path, workers: int) -> tu
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--frames", type=int, default=24)
-    parser.add_argument("--scale", type=float, default=0.5)
+    parser.add_argument("--frames", type=int, default=100)
+    parser.add_argument("--scale", type=float, default=1.0)
+    parser.add_argument("--replicas", type=Path, help="folder keeping the replicas between runs")
+    parser.add_argument("--repeats", type=int, default=3, help="interleaved measurements; the fastest of each counts")
     args = parser.parse_args()
     print(f"machine: 2 processes run a pure-Python loop {machine_scaling():.2f}x faster than 1 (the bound on the "
           "2-worker speed-up below)")
     with tempfile.TemporaryDirectory(prefix="bench-convert-") as folder:
         root = Path(folder)
         for dataset, pattern in SCANS.items():
-            replica = root / f"{dataset}-replica"
-            assert convertkit(["synth", dataset, str(replica), "--frames", str(args.frames), "--seed", "11",
-                               "--scale", str(args.scale), "--quiet"]) == 0
+            replica = (args.replicas or root) / f"{dataset}-{args.frames}-{args.scale:g}"
+            if not (replica / "synthetic_ground_truth.json").is_file():
+                shutil.rmtree(replica, ignore_errors=True)
+                assert convertkit(["synth", dataset, str(replica), "--frames", str(args.frames), "--seed", "11",
+                                   "--scale", str(args.scale), "--quiet"]) == 0
             frames = len(list(replica.glob(pattern)))
             timed_conversion(dataset, replica, root / "warm", 1)   # warm the page cache and imports
             shutil.rmtree(root / "warm")
-            floor = min(io_floor(replica, pattern, root / f"floor{k}") for k in range(3))
-            (one, one_cpu), (two, two_cpu) = (timed_conversion(dataset, replica, root / f"{dataset}-{w}", w)
-                                              for w in (1, 2))
+            floors, runs = [], {1: [], 2: []}
+            for repeat in range(args.repeats):    # interleaved, each after a sync: the same page-cache state
+                floors.append(measured(lambda: io_floor(replica, pattern, root / "floor"), root / "floor"))
+                for workers, times in runs.items():
+                    times.append(measured(lambda: timed_conversion(dataset, replica, root / "out", workers),
+                                          root / "out"))
+            floor = min(floors)
+            (one, one_cpu), (two, two_cpu) = (min(times) for times in runs.values())
             line = (f"{dataset:12s} {frames} frames: 1 worker {frames / one:7.1f} frames/s "
                     f"({one / floor:5.1f}x the I/O floor of {frames / floor:7.1f} frames/s")
             if dataset in DERIVED_IMAGES:
@@ -110,7 +131,7 @@ def main() -> None:
                 line += f"; {one / with_images:4.2f}x the floor with hemisphere PNGs of {frames / with_images:5.1f}"
             print(f"{line}), 2 workers {frames / two:7.1f} frames/s (speed-up {one / two:4.2f}); "
                   f"CPU {one_cpu:.2f} s / {two_cpu:.2f} s")
-            for path in [*root.glob("floor*"), *root.glob("images*")]:
+            for path in root.glob("images*"):
                 shutil.rmtree(path)
 
 

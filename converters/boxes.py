@@ -5,9 +5,10 @@ y = width, z = height) into some z-up frame (datasets.md §2.12, C8).
 """
 from __future__ import annotations
 
+import numba
 import numpy as np
 
-CELL_M = 1.0          # grid cell of the candidate search in count_points_in_boxes
+CELL_M = 1.0          # grid cell of the box lists in count_points_in_boxes
 MAX_CELLS = 1 << 16   # the cell grows where the boxes spread wider than this many cells
 
 
@@ -21,36 +22,29 @@ def box_parameters(transform: np.ndarray) -> tuple[np.ndarray, np.ndarray, float
 def count_points_in_boxes(points: np.ndarray, transforms: np.ndarray, cell: float = CELL_M) -> np.ndarray:
     """Number of ``points`` (N, 3) inside each box ``transforms`` (B, 4, 4) of the same frame -> (B,) int64.
 
-    A point is inside when its unit-cube coordinates are all within ±0.5 (boundary included). The (point, box)
-    candidates of :func:`candidate_pairs` are tested all at once, one column of unit-cube coordinates at a time.
+    A point is inside when its unit-cube coordinates are all within ±0.5 (boundary included). Each point is tested
+    only against the boxes listed in its cell of :func:`box_grid`, in one compiled pass over the points.
     """
     points = np.asarray(points)
     transforms = np.asarray(transforms, dtype=np.float64).reshape(-1, 4, 4)
+    counts = np.zeros(len(transforms), dtype=np.int64)
     if not len(points) or not len(transforms):
-        return np.zeros(len(transforms), dtype=np.int64)
-    linear, centre = transforms[:, :3, :3], transforms[:, :3, 3]
+        return counts
+    linear, centre = transforms[:, :3, :3], np.ascontiguousarray(transforms[:, :3, 3])
     half = 0.5 * np.abs(linear[:, :2]).sum(axis=2) * (1 + 1e-9) + 1e-9       # xy half-extent of each box
-    point, box = candidate_pairs(points[:, 0], points[:, 1], centre[:, :2] - half, centre[:, :2] + half, cell)
-    inverse = np.linalg.inv(linear)
-    offsets = [points[point, axis] - centre[box, axis] for axis in range(3)]
-    inside = np.ones(len(box), dtype=bool)
-    for row in inverse.transpose(1, 0, 2):                  # (B, 3): one unit-cube coordinate of every box
-        local = row[box, 0] * offsets[0]
-        local += row[box, 1] * offsets[1]
-        local += row[box, 2] * offsets[2]
-        inside &= np.abs(local, out=local) <= 0.5
-    return np.bincount(box[inside], minlength=len(transforms))
+    origin, scale, rows, start, listed = box_grid(centre[:, :2] - half, centre[:, :2] + half, cell)
+    _count_listed_boxes(points, origin[0], origin[1], scale, rows, start, listed,
+                        np.ascontiguousarray(np.linalg.inv(linear)), centre, counts)
+    return counts
 
 
-def candidate_pairs(x: np.ndarray, y: np.ndarray, low: np.ndarray, high: np.ndarray,
-                    cell: float) -> tuple[np.ndarray, np.ndarray]:
-    """(point index, box index) pairs (P,), (P,) of every point (``x``, ``y``) (N,) whose grid cell meets the box's
-    rectangle ``low``..``high`` (B, 2): a superset of the points inside each rectangle.
+def box_grid(low: np.ndarray, high: np.ndarray, cell: float):
+    """The cells each rectangle ``low``..``high`` (B, 2) meets, as ``(origin (2,), 1 / cell size, rows,
+    start (C + 1,), boxes (L,))``: the boxes of cell ``k = column * rows + row`` are ``boxes[start[k]:start[k+1]]``.
 
-    The grid covers the rectangles (cells of ``cell`` metres, larger when that gives over ``MAX_CELLS``); the cells
-    each box meets are listed per cell, and every point is looked up in its cell's list, without sorting the points.
-    Points and bounds map to cells by the same monotonic arithmetic, so no point inside a rectangle is missed;
-    points off the grid land in clipped cells and are at worst extra candidates.
+    The grid covers the rectangles (cells of ``cell`` metres, larger when that gives over ``MAX_CELLS``). Points and
+    bounds map to cells by the same monotonic arithmetic (:func:`_count_listed_boxes`), so no point inside a
+    rectangle misses it; points off the grid fall into clipped edge cells and are at worst tested needlessly.
     """
     origin = low.min(axis=0)
     extent = high.max(axis=0) - origin
@@ -63,22 +57,30 @@ def candidate_pairs(x: np.ndarray, y: np.ndarray, low: np.ndarray, high: np.ndar
     box = np.repeat(np.arange(len(low)), per_box)
     step = np.arange(len(box)) - np.repeat(np.cumsum(per_box) - per_box, per_box)
     cells = (first[box, 0] + step // height[box]) * rows + first[box, 1] + step % height[box]
-    boxes_by_cell = box[np.argsort(cells, kind="stable")]
     count = np.bincount(cells, minlength=(int(extent[0] * scale) + 1) * rows)
-    start = np.cumsum(count) - count
-    scaled = np.subtract(x, origin[0])
-    scaled *= scale
-    key = scaled.astype(np.int64)
-    key *= rows
-    np.subtract(y, origin[1], out=scaled)
-    scaled *= scale
-    key += scaled.astype(np.int64)
-    np.clip(key, 0, len(count) - 1, out=key)
-    hits = count[key]
-    point = np.flatnonzero(hits)
-    repeat = hits[point]
-    offsets = np.repeat(start[key[point]] - (np.cumsum(repeat) - repeat), repeat) + np.arange(int(repeat.sum()))
-    return np.repeat(point, repeat), boxes_by_cell[offsets]
+    start = np.concatenate([[0], np.cumsum(count)])
+    return origin, scale, rows, start, box[np.argsort(cells, kind="stable")]
+
+
+@numba.njit(cache=True, nogil=True)
+def _count_listed_boxes(points, origin_x, origin_y, scale, rows, start, listed, inverse, centre, counts):
+    """Add to ``counts`` (B,) the points (N, >= 3) inside each box listed in their cell (``inverse`` (B, 3, 3) of
+    the boxes' linear parts, ``centre`` (B, 3)); the cell arithmetic is :func:`box_grid`'s."""
+    last_cell = len(start) - 2
+    for i in range(points.shape[0]):
+        x, y, z = np.float64(points[i, 0]), np.float64(points[i, 1]), np.float64(points[i, 2])
+        key = min(max(np.int64((x - origin_x) * scale) * rows + np.int64((y - origin_y) * scale), 0), last_cell)
+        for j in range(start[key], start[key + 1]):
+            b = listed[j]
+            dx, dy, dz = x - centre[b, 0], y - centre[b, 1], z - centre[b, 2]
+            inside = True
+            for axis in range(3):
+                local = inverse[b, axis, 0] * dx + inverse[b, axis, 1] * dy + inverse[b, axis, 2] * dz
+                if abs(local) > 0.5:
+                    inside = False
+                    break
+            if inside:
+                counts[b] += 1
 
 
 def box_transforms(boxes: np.ndarray) -> np.ndarray:

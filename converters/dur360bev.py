@@ -28,6 +28,7 @@ import calibkit
 from calibkit.dur360bev_fill import FORMAT as FILL_FORMAT
 from calibkit.dur360bev_rig import CHANNEL_OF_HALF, LENS_FOV_DEG, nominal_camera_from_lidar, upright_halves
 from calibkit.cli_support import UserError
+from converters.background import BackgroundWriter
 from converters.boxes import box_transforms, count_points_in_boxes
 from converters.image_crop import crop_window, cropped_record, cut_window
 from converters.kitti360_source import read_timestamps
@@ -35,7 +36,7 @@ from converters.nuscenes_store import (attribute_rows, category_rows, chained_fr
                                        pose_records, token)
 from converters.rotations import matrix_quaternions, yawed_quaternions
 from converters.sensor_files import LIDAR_RECORD, store_image, write_lidar
-from converters.work import BadInput, Options, SceneResult, ScenePlan, read_scan_records, read_text
+from converters.work import BadInput, FrameBatch, Options, ScenePlan, read_scan_records, read_text
 
 DATASET = "dur360bev"
 CLASSES = ("car", "cyclist", "pedestrian")
@@ -231,9 +232,49 @@ def frame_inputs(root: Path, stem: str, index: int, stamps: dict):
     return points, labels, world_from_lidar, images
 
 
-def convert_scene(root: Path, out: Path, plan: ScenePlan, options: Options) -> SceneResult:
+@functools.lru_cache(maxsize=8)
+def hemisphere_window(calibration: Path | None, channel: str, size: int, crop: tuple[int, int] | None):
+    """The ``--images crop`` window of a ``size`` x ``size`` hemisphere (None: the whole hemisphere)."""
+    if crop is None:
+        return None
+    camera, pose, _ = hemisphere_rig(calibration, channel, size)
+    return crop_window(camera, pose, crop, f"{calibration or 'ideal model'} ({channel})")
+
+
+def convert_frames(root: Path, out: Path, plan: ScenePlan, frames: tuple, options: Options) -> FrameBatch:
+    """Write the sensor files of ``frames`` (a run of ``plan.frames``) under ``out``; records = ``(stem, channel
+    -> hemisphere size, T_global<-lidar, classes, boxes (L, 7), num_lidar_pts)`` of the converted frames."""
     stems, stamps = load_index(root)
     position = {stem: i for i, stem in enumerate(stems)}
+    crop = options.crop if options.images == "crop" else None
+    batch = FrameBatch()
+    with BackgroundWriter() as background:
+        for stem in frames:
+            try:
+                points, labels, world_from_lidar, images = frame_inputs(root, stem, position[stem], stamps)
+            except BadInput as error:
+                if not options.skip_bad:
+                    raise
+                batch.skipped.append({"scene": plan.name, "frame": stem, "error": str(error)})
+                continue
+            background.submit(write_lidar, points, out / filename(LIDAR, stem))
+            sizes = {}
+            for channel, image in images.items():
+                sizes[channel] = image.shape[0]
+                window = hemisphere_window(options.calibration, channel, image.shape[0], crop)
+                pixels = image if window is None else cut_window(image, (image.shape[0],) * 2, window,
+                                                                 f"{root / 'image' / 'data' / stem}.png")
+                background.submit(store_image, out / filename(channel, stem), options.images, None, pixels)
+            boxes = np.array([box for _, box in labels]).reshape(-1, 7)
+            batch.records.append((stem, sizes, world_from_lidar, [name for name, _ in labels], boxes,
+                                  count_points_in_boxes(points[:, :3], box_transforms(boxes)).tolist()))
+    return batch
+
+
+def scene_tables(root: Path, plan: ScenePlan, records: list, options: Options) -> dict:
+    """The scene's table rows (the fragment) from the records of its converted frames, in frame order; frames whose
+    hemispheres differ in size from the first converted frame's are BadInput."""
+    stems, stamps = load_index(root)
     first_day = datetime.datetime.fromtimestamp(stamps["ouster_points"][0] // 1_000_000, datetime.timezone.utc)
     log, map_record = log_and_map("dur360bev", "dur360bev", f"{first_day:%Y-%m-%d}", "durham")
     lidar_sensor = {"token": token("sensor", DATASET, LIDAR), "channel": LIDAR, "modality": "lidar"}
@@ -242,44 +283,28 @@ def convert_scene(root: Path, out: Path, plan: ScenePlan, options: Options) -> S
               "calibrated_sensor": [dict(token=token("calibrated_sensor", DATASET, LIDAR),
                                          sensor_token=lidar_sensor["token"], camera_intrinsic=[],
                                          **pose_record(np.eye(4)))]}
-    result = SceneResult(tables=tables)
-    windows: dict[str, tuple | None] = {}      # channel -> --images crop window (None: the whole hemisphere)
-    frames, poses, annotations = [], [], []    # frames: (stem, channel -> stored image size)
-    for stem in plan.frames:
-        try:
-            points, labels, world_from_lidar, images = frame_inputs(root, stem, position[stem], stamps)
-        except BadInput as error:
-            if not options.skip_bad:
-                raise
-            result.skipped.append({"scene": plan.name, "frame": stem, "error": str(error)})
-            continue
-        write_lidar(points, out / filename(LIDAR, stem))
-        sizes = {}
-        for channel, image in images.items():
-            camera, pose, source = hemisphere_rig(options.calibration, channel, image.shape[0])
-            if channel not in windows:
-                windows[channel] = crop_window(camera, pose, options.crop, f"{options.calibration or 'ideal model'} "
-                                               f"({channel})") if options.images == "crop" else None
-                tables["sensor"].append({"token": token("sensor", DATASET, channel), "channel": channel,
-                                         "modality": "camera"})
-                tables["calibrated_sensor"].append(camera_record(camera, source, channel, pose, windows[channel]))
-            store_image(out / filename(channel, stem), options.images, pixels=image if windows[channel] is None else
-                        cut_window(image, camera.size, windows[channel], f"{root / 'image' / 'data' / stem}.png"))
-            sizes[channel] = windows[channel][2:] if windows[channel] else camera.size
-        boxes = np.array([box for _, box in labels]).reshape(-1, 7)
-        counts = count_points_in_boxes(points[:, :3], box_transforms(boxes))
-        annotations.append((stem, [name for name, _ in labels], boxes, counts.tolist()))
-        frames.append((stem, sizes))
-        poses.append(world_from_lidar)
+    crop = options.crop if options.images == "crop" else None
+    first = records[0][1] if records else {}
+    for stem, sizes, *_ in records:
+        if sizes != first:
+            raise BadInput(f"{root / 'image' / 'data' / stem}.png: hemispheres of {sizes} px, the scene's first frame "
+                           f"has {first} px")
+    for channel, size in first.items():
+        camera, pose, source = hemisphere_rig(options.calibration, channel, size)
+        tables["sensor"].append({"token": token("sensor", DATASET, channel), "channel": channel, "modality": "camera"})
+        tables["calibrated_sensor"].append(camera_record(camera, source, channel, pose,
+                                                         hemisphere_window(options.calibration, channel, size, crop)))
+    frames = [(stem, {ch: crop or (size, size) for ch, size in sizes.items()}) for stem, sizes, *_ in records]
+    poses = [world_from_lidar for _, _, world_from_lidar, *_ in records]
     scene_token = token("scene", DATASET, plan.name)
-    tables.update(frame_tables(scene_token, frames, poses, stamps, position))
-    tables.update(annotation_tables(annotations, poses))
+    tables.update(frame_tables(scene_token, frames, poses, stamps, {stem: i for i, stem in enumerate(stems)}))
+    tables.update(annotation_tables([(stem, *boxes) for stem, _, _, *boxes in records], poses))
     if frames:
         tables["scene"] = [{"token": scene_token, "name": plan.name, "log_token": log["token"],
                             "nbr_samples": len(frames), "description": f"Dur360BEV frames {plan.frames[0]}-"
                             f"{plan.frames[-1]} ({plan.split})", "first_sample_token": tables["sample"][0]["token"],
                             "last_sample_token": tables["sample"][-1]["token"]}]
-    return result
+    return tables
 
 
 def filename(channel: str, stem: str) -> str:

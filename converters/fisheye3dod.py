@@ -19,13 +19,14 @@ from pathlib import Path
 import numpy as np
 
 import calibkit
+from converters.background import BackgroundWriter
 from converters.boxes import box_transforms, count_points_in_boxes
 from converters.image_crop import crop_window, cropped_record, read_window
 from converters.nuscenes_store import (attribute_rows, category_rows, chained_frame_tables, link_chain, log_and_map,
                                        pose_record, pose_records, token)
 from converters.rotations import matrix_quaternions, yawed_quaternions
 from converters.sensor_files import store_image, write_lidar
-from converters.work import BadInput, Options, SceneResult, ScenePlan, read_scan_records, read_text
+from converters.work import BadInput, FrameBatch, Options, ScenePlan, read_scan_records, read_text
 
 DATASET = "fisheye3dod"
 CLASSES = ("Car", "Van", "Truck", "Bus", "Pedestrian", "Cyclist")
@@ -169,11 +170,9 @@ def read_points(path: Path) -> np.ndarray:
     return read_scan_records(path, 4)
 
 
-def frame_inputs(root: Path, folder: Path, frame_id: str, lidar_poses: dict, camera_poses: dict, camera,
-                 crop_size: tuple[int, int] | None, windows: dict):
+def frame_inputs(folder: Path, frame_id: str, lidar_poses: dict, camera_poses: dict, camera, windows: dict):
     """The scan ``(N, 4)``, labels, label boxes ``(L, 7)``, images (channel -> path) and ``--images crop`` pixels
-    (channel -> array; ``windows`` filled from the first frame) of a frame; BadInput naming the file when one is
-    missing or bad."""
+    (channel -> array; none without ``windows``) of a frame; BadInput naming the file when one is missing or bad."""
     frame = int(frame_id)
     if frame not in lidar_poses:
         raise BadInput(f"{folder / 'lidar' / 'sensor_metadata.txt'}: no pose of frame {frame}")
@@ -187,12 +186,31 @@ def frame_inputs(root: Path, folder: Path, frame_id: str, lidar_poses: dict, cam
         if frame not in camera_poses[channel]:
             raise BadInput(f"{folder / name / 'sensor_metadata.txt'}: no pose of frame {frame} "
                            "(an image without a pose)")
-        if crop_size:
-            if channel not in windows:
-                windows[channel] = crop_window(camera, lidar_from_camera(lidar_poses, camera_poses[channel], frame),
-                                               crop_size, f"{root / 'calib_results.txt'} ({channel})")
+        if windows:
             crops[channel] = read_window(images[channel], camera.size, windows[channel])
     return points, labels, boxes, images, crops
+
+
+def scene_poses(folder: Path) -> tuple[dict, dict]:
+    """``({frame: T_world<-lidar}, {channel: {frame: T_world<-camera sensor}})`` of a scene folder."""
+    return (read_metadata(folder / "lidar" / "sensor_metadata.txt"),
+            {ch: read_metadata(folder / name / "sensor_metadata.txt") for ch, name in CAMERAS.items()})
+
+
+@functools.lru_cache(maxsize=8)
+def crop_windows(root: Path, plan: ScenePlan, crop_size: tuple[int, int] | None) -> dict:
+    """channel -> ``--images crop`` window from the scene's first frame posed for the LiDAR and that camera ({}
+    without a crop)."""
+    if not crop_size:
+        return {}
+    lidar_poses, camera_poses = scene_poses(root / plan.source)
+    windows = {}
+    for channel, poses in camera_poses.items():
+        frame = next((int(f) for f in plan.frames if int(f) in lidar_poses and int(f) in poses), None)
+        if frame is not None:
+            windows[channel] = crop_window(load_camera(root), lidar_from_camera(lidar_poses, poses, frame), crop_size,
+                                           f"{root / 'calib_results.txt'} ({channel})")
+    return windows
 
 
 def lidar_from_camera(lidar_poses: dict, camera_poses: dict, frame: int) -> np.ndarray:
@@ -200,12 +218,42 @@ def lidar_from_camera(lidar_poses: dict, camera_poses: dict, frame: int) -> np.n
     return np.linalg.inv(lidar_poses[frame]) @ camera_poses[frame] @ SENSOR_FROM_CAMERA
 
 
-def convert_scene(root: Path, out: Path, plan: ScenePlan, options: Options) -> SceneResult:
+def convert_frames(root: Path, out: Path, plan: ScenePlan, frames: tuple, options: Options) -> FrameBatch:
+    """Write the sensor files of ``frames`` (a run of ``plan.frames``) under ``out``; records = ``(frame id,
+    T_lidar<-camera (C, 4, 4) per channel, labels, boxes (L, 7), num_lidar_pts)`` of the converted frames."""
+    folder = root / plan.source
+    camera = load_camera(root)
+    lidar_poses, camera_poses = scene_poses(folder)
+    windows = crop_windows(root, plan, options.crop if options.images == "crop" else None)
+    batch = FrameBatch()
+    with BackgroundWriter() as background:
+        for frame_id in frames:
+            try:
+                points, labels, boxes, images, crops = frame_inputs(folder, frame_id, lidar_poses, camera_poses,
+                                                                    camera, windows)
+            except BadInput as error:
+                if not options.skip_bad:
+                    raise
+                batch.skipped.append({"scene": plan.name, "frame": frame_id, "error": str(error)})
+                continue
+            for channel, source in images.items():
+                background.submit(store_image, out / camera_filename(plan.source, channel, frame_id), options.images,
+                                  source, crops.get(channel))
+            background.submit(write_lidar, points, out / camera_filename(plan.source, LIDAR, frame_id))
+            mounted = np.array([lidar_from_camera(lidar_poses, camera_poses[ch], int(frame_id)) for ch in images])
+            batch.records.append((frame_id, mounted, [(label["id"], label["class"]) for label in labels], boxes,
+                                  count_points_in_boxes(points[:, :3], box_transforms(boxes)).tolist()))
+    return batch
+
+
+def scene_tables(root: Path, plan: ScenePlan, records: list, options: Options) -> dict:
+    """The scene's table rows (the fragment) from the records of its converted frames, in frame order; a camera
+    that moves relative to the LiDAR between frames is BadInput."""
     folder = root / plan.source
     scene_name, vehicle = plan.source.split("/")
     camera = load_camera(root)
-    lidar_poses = read_metadata(folder / "lidar" / "sensor_metadata.txt")
-    camera_poses = {ch: read_metadata(folder / name / "sensor_metadata.txt") for ch, name in CAMERAS.items()}
+    lidar_poses, _ = scene_poses(folder)
+    windows = crop_windows(root, plan, options.crop if options.images == "crop" else None)
     lidar_sensor = {"token": token("sensor", DATASET, LIDAR), "channel": LIDAR, "modality": "lidar"}
     lidar_cs = dict(token=token("calibrated_sensor", DATASET, plan.name, LIDAR), sensor_token=lidar_sensor["token"],
                     camera_intrinsic=[], **pose_record(np.eye(4)))
@@ -213,63 +261,41 @@ def convert_scene(root: Path, out: Path, plan: ScenePlan, options: Options) -> S
                                   scene_name.split("-")[1] if scene_name.count("-") >= 3 else "carla")
     tables = {"sensor": [lidar_sensor], "calibrated_sensor": [lidar_cs], "log": [log], "map": [map_record],
               "category": category_rows(CLASSES), "attribute": attribute_rows(ATTRIBUTES)}
-    result = SceneResult(tables=tables)
-    rig: dict[str, np.ndarray] = {}     # channel -> T_lidar<-camera (4, 4) of the first converted frame
-    windows: dict[str, tuple] = {}      # channel -> --images crop window (from the first frame with poses)
-    crop_size = options.crop if options.images == "crop" else None
-    posed = [int(f) for f in plan.frames if int(f) in lidar_poses]
-    pose_rotations = dict(zip(posed, matrix_quaternions(np.array([lidar_poses[f][:3, :3] for f in posed]))))
+    rig = records[0][1] if records else np.zeros((0, 4, 4))     # T_lidar<-camera of the first converted frame
     frames, instances = [], {}
-    for frame_id in plan.frames:
-        frame = int(frame_id)
-        try:
-            points, labels, boxes, images, crops = frame_inputs(root, folder, frame_id, lidar_poses, camera_poses,
-                                                                camera, crop_size, windows)
-        except BadInput as error:
-            if not options.skip_bad:
-                raise
-            result.skipped.append({"scene": plan.name, "frame": frame_id, "error": str(error)})
-            continue
-        mounted = np.array([lidar_from_camera(lidar_poses, camera_poses[ch], frame) for ch in images])
-        if not rig:
-            rig = dict(zip(images, mounted))
-        moved = ~np.isclose(mounted[:, :3], np.array(list(rig.values()))[:, :3], atol=1e-4).all(axis=(1, 2))
+    for frame_id, mounted, labels, boxes, counts in records:
+        moved = ~np.isclose(mounted[:, :3], rig[:, :3], atol=1e-4).all(axis=(1, 2))
         if moved.any():
-            raise BadInput(f"{folder / CAMERAS[list(images)[np.argmax(moved)]] / 'sensor_metadata.txt'}: frame "
-                           f"{frame}: the camera moved relative to the LiDAR (more than 0.1 mm / 1e-4 rad)")
-        for channel, source in images.items():
-            store_image(out / camera_filename(plan.source, channel, frame_id), options.images, source,
-                        crops.get(channel))
-        write_lidar(points, out / camera_filename(plan.source, LIDAR, frame_id))
+            raise BadInput(f"{folder / list(CAMERAS.values())[np.argmax(moved)] / 'sensor_metadata.txt'}: frame "
+                           f"{int(frame_id)}: the camera moved relative to the LiDAR (more than 0.1 mm / 1e-4 rad)")
         sample_token = token("sample", DATASET, plan.source, frame_id)
-        counts = count_points_in_boxes(points[:, :3], box_transforms(boxes))
-        world_from_lidar = lidar_poses[frame]
+        world_from_lidar = lidar_poses[int(frame_id)]
         centres = boxes[:, :3] @ world_from_lidar[:3, :3].T + world_from_lidar[:3, 3]
-        rotations = yawed_quaternions(pose_rotations[frame], boxes[:, 6])
-        for label, box, centre, rotation, count in zip(labels, boxes.tolist(), centres.tolist(), rotations.tolist(),
-                                                       counts.tolist()):
-            instances.setdefault(label["id"], []).append((label["class"], {
-                "token": token("sample_annotation", DATASET, plan.name, label["id"], frame_id),
-                "sample_token": sample_token, "instance_token": token("instance", DATASET, plan.name, label["id"]),
+        rotations = yawed_quaternions(matrix_quaternions(world_from_lidar[None, :3, :3])[0], boxes[:, 6])
+        for (actor, name), box, centre, rotation, count in zip(labels, boxes.tolist(), centres.tolist(),
+                                                               rotations.tolist(), counts):
+            instances.setdefault(actor, []).append((name, {
+                "token": token("sample_annotation", DATASET, plan.name, actor, frame_id),
+                "sample_token": sample_token, "instance_token": token("instance", DATASET, plan.name, actor),
                 "attribute_tokens": [], "visibility_token": VISIBILITY_TOKEN, "translation": centre,
                 "size": [box[4], box[3], box[5]], "rotation": rotation, "num_lidar_pts": count,
                 "num_radar_pts": 0}))
         frames.append(frame_id)
-    for channel, mounted in rig.items():
+    for channel, mounted in zip(CAMERAS, rig):
         sensor, calibrated = camera_record(camera, mounted, channel, plan.name, windows.get(channel))
         tables["sensor"].append(sensor)
         tables["calibrated_sensor"].append(calibrated)
     scene_token = token("scene", DATASET, plan.name)
     tables.update(frame_tables(plan, scene_token, frames, lidar_poses, lidar_cs["token"],
-                               {ch: row["token"] for ch, row in zip(rig, tables["calibrated_sensor"][1:])},
-                               {ch: windows[ch][2:] if crop_size else camera.size for ch in rig}))
+                               {ch: row["token"] for ch, row in zip(CAMERAS, tables["calibrated_sensor"][1:])},
+                               {ch: windows[ch][2:] if windows else camera.size for ch in CAMERAS}))
     tables.update(annotation_tables(folder, instances))
     if frames:
         tables["scene"] = [{"token": scene_token, "name": plan.name, "log_token": log["token"],
                             "nbr_samples": len(frames), "description": f"{plan.source} ({plan.split})",
                             "first_sample_token": tables["sample"][0]["token"],
                             "last_sample_token": tables["sample"][-1]["token"]}]
-    return result
+    return tables
 
 
 def camera_filename(source: str, channel: str, frame_id: str) -> str:

@@ -25,6 +25,7 @@ import numpy as np
 
 import calibkit
 from calibkit.io.kitti360_calib import read_transforms
+from converters.background import BackgroundWriter
 from converters.boxes import box_parameters, count_points_in_boxes
 from converters.image_crop import crop_window, cropped_record, read_window
 from converters.kitti360_source import BadInput, read_bboxes, read_poses, read_scan, read_timestamps, read_windows
@@ -32,7 +33,7 @@ from converters.nuscenes_store import (attribute_rows, category_rows, chained_fr
                                        pose_record, pose_records, token)
 from converters.rotations import yawed_quaternions
 from converters.sensor_files import store_image, write_lidar
-from converters.work import Options, SceneResult, ScenePlan
+from converters.work import FrameBatch, Options, ScenePlan
 
 DATASET = "kitti360"
 FLU_FROM_FRD = np.diag([1.0, -1.0, -1.0, 1.0])
@@ -91,6 +92,8 @@ class SequenceData:
     timestamps: np.ndarray      # (K,) per object: frame, -1 = static
     transforms: np.ndarray      # (K, 4, 4) per object: world <- unit cube
     min_points: np.ndarray      # (K,) per object: a static box needs more scan points than this
+    static: np.ndarray          # (S,) indices of the static objects
+    dynamic: dict               # frame -> (D,) indices of the dynamic objects annotated at that frame
 
 
 def sequence_arrays(objects: list) -> dict:
@@ -100,8 +103,12 @@ def sequence_arrays(objects: list) -> dict:
     rotations = yawed_quaternions([1.0, 0.0, 0.0, 0.0], [yaw for _, _, yaw in parameters]).tolist()
     boxes = tuple((centre.tolist(), [float(size[1]), float(size[0]), float(size[2])], rotation)
                   for (centre, size, _), rotation in zip(parameters, rotations))
-    return {"boxes": boxes, "timestamps": np.array([o.timestamp for o in objects], dtype=np.int64),
-            "transforms": transforms,
+    timestamps = np.array([o.timestamp for o in objects], dtype=np.int64)
+    order = np.argsort(timestamps, kind="stable")
+    frames, first = np.unique(timestamps[order], return_index=True)
+    groups = dict(zip(frames.tolist(), np.split(order, first[1:])))
+    return {"boxes": boxes, "timestamps": timestamps, "transforms": transforms,
+            "static": groups.pop(-1, np.zeros(0, dtype=np.int64)), "dynamic": groups,
             "min_points": np.array([STATIC_MIN_POINTS.get(LABELS[o.kitti_id][0], STATIC_MIN_POINTS_DEFAULT)
                                     for o in objects], dtype=np.int64)}
 
@@ -208,12 +215,13 @@ def lidar_filename(sequence: str, frame: int) -> str:
 
 def frame_boxes(data: SequenceData, frame: int, scan: np.ndarray, world_from_velo: np.ndarray):
     """(object index, num_lidar_pts) of the boxes assigned to ``frame``, in the order of ``data.objects``."""
-    selected = np.flatnonzero((data.timestamps == frame) | (data.timestamps == -1))
-    in_velo = np.linalg.inv(world_from_velo) @ data.transforms[selected]
+    static = data.static[np.linalg.norm(data.transforms[data.static, :3, 3] - world_from_velo[:3, 3], axis=1)
+                         <= STATIC_RANGE_M]
+    dynamic = data.dynamic.get(frame, static[:0])
+    selected = np.concatenate([dynamic, static])
+    selected.sort()
     static = data.timestamps[selected] == -1
-    near = ~static | (np.linalg.norm(in_velo[:, :3, 3], axis=1) <= STATIC_RANGE_M)
-    selected, in_velo, static = selected[near], in_velo[near], static[near]
-    counts = count_points_in_boxes(scan[:, :3], in_velo)
+    counts = count_points_in_boxes(scan[:, :3], np.linalg.inv(world_from_velo) @ data.transforms[selected])
     keep = ~static | (counts > data.min_points[selected])
     return zip(selected[keep].tolist(), counts[keep].tolist())
 
@@ -235,47 +243,63 @@ def frame_inputs(folders: dict, data: SequenceData, frame: int, cameras: dict, w
     return scan, images, crops
 
 
-def convert_scene(root: Path, out: Path, plan: ScenePlan, options: Options) -> SceneResult:
-    """Write the scene's sensor files under ``out`` and return its table rows (the fragment)."""
+def scene_folders(root: Path, sequence: str) -> dict:
+    """channel -> the source folder of its files (velodyne scans, fisheye images) in ``sequence``."""
+    return {LIDAR: sequence_dir(root, "data_3d_raw", sequence) / "velodyne_points" / "data",
+            **{ch: sequence_dir(root, "data_2d_raw", sequence) / name / "data_rgb" for ch, name in FISHEYES.items()}}
+
+
+def convert_frames(root: Path, out: Path, plan: ScenePlan, frames: tuple, options: Options) -> FrameBatch:
+    """Write the sensor files of ``frames`` (a run of ``plan.frames``) under ``out``; records = ``(frame,
+    [(object index, num_lidar_pts), ...])`` of the converted frames."""
     data = load_sequence(root, plan.source)
     calibration = load_calibration(root)
     windows = crop_windows(root, options.crop if options.images == "crop" else None)
-    result = SceneResult(tables=shared_tables(root, windows))
-    log, map_record = log_and_map(plan.source, "annieway", plan.source[:10], "karlsruhe")
-    result.tables.update(log=[log], map=[map_record])
-    folders = {LIDAR: sequence_dir(root, "data_3d_raw", plan.source) / "velodyne_points" / "data",
-               **{ch: sequence_dir(root, "data_2d_raw", plan.source) / name / "data_rgb"
-                  for ch, name in FISHEYES.items()}}
-    sizes = {ch: windows[ch][2:] if windows else calibration.cameras[ch].size for ch in FISHEYES}
+    folders = scene_folders(root, plan.source)
     pose_from_velo = np.linalg.inv(FLU_FROM_FRD) @ calibration.ego_from_velo
+    batch = FrameBatch()
+    with BackgroundWriter() as background:
+        for frame in frames:
+            try:
+                scan, images, crops = frame_inputs(folders, data, frame, calibration.cameras, windows)
+            except BadInput as error:
+                if not options.skip_bad:
+                    raise
+                batch.skipped.append({"scene": plan.name, "frame": frame, "error": str(error)})
+                continue
+            for channel, source in images.items():
+                background.submit(store_image, out / camera_filename(plan.source, channel, frame), options.images,
+                                  source, crops.get(channel))
+            background.submit(write_lidar, scan, out / lidar_filename(plan.source, frame))
+            batch.records.append((frame, list(frame_boxes(data, frame, scan, data.poses[frame] @ pose_from_velo))))
+    return batch
+
+
+def scene_tables(root: Path, plan: ScenePlan, records: list, options: Options) -> dict:
+    """The scene's table rows (the fragment) from the records of its converted frames, in frame order."""
+    data = load_sequence(root, plan.source)
+    calibration = load_calibration(root)
+    windows = crop_windows(root, options.crop if options.images == "crop" else None)
+    tables = shared_tables(root, windows)
+    log, map_record = log_and_map(plan.source, "annieway", plan.source[:10], "karlsruhe")
+    tables.update(log=[log], map=[map_record])
+    sizes = {ch: windows[ch][2:] if windows else calibration.cameras[ch].size for ch in FISHEYES}
     frames, instances = [], {}
-    for frame in plan.frames:
-        try:
-            scan, images, crops = frame_inputs(folders, data, frame, calibration.cameras, windows)
-        except BadInput as error:
-            if not options.skip_bad:
-                raise
-            result.skipped.append({"scene": plan.name, "frame": frame, "error": str(error)})
-            continue
-        for channel, source in images.items():
-            store_image(out / camera_filename(plan.source, channel, frame), options.images, source,
-                        crops.get(channel))
-        write_lidar(scan, out / lidar_filename(plan.source, frame))
+    for frame, boxes in records:
         sample_token = token("sample", DATASET, plan.source, frame)
-        for index, count in frame_boxes(data, frame, scan, data.poses[frame] @ pose_from_velo):
+        for index, count in boxes:
             obj = data.objects[index]
             instances.setdefault((obj.kitti_id, obj.instance_id), []).append((sample_token, index, count))
         frames.append(frame)
     scene_token = token("scene", DATASET, plan.name)
-    result.tables.update(frame_tables(plan.source, scene_token, frames, data, sizes))
-    result.tables.update(annotation_tables(plan.name, instances, data))
+    tables.update(frame_tables(plan.source, scene_token, frames, data, sizes))
+    tables.update(annotation_tables(plan.name, instances, data))
     if frames:
-        result.tables["scene"] = [{
+        tables["scene"] = [{
             "token": scene_token, "name": plan.name, "log_token": log["token"], "nbr_samples": len(frames),
             "description": f"Sequence {plan.source} frames {plan.frames[0]}-{plan.frames[-1]}",
-            "first_sample_token": result.tables["sample"][0]["token"],
-            "last_sample_token": result.tables["sample"][-1]["token"]}]
-    return result
+            "first_sample_token": tables["sample"][0]["token"], "last_sample_token": tables["sample"][-1]["token"]}]
+    return tables
 
 
 def camera_filename(sequence: str, channel: str, frame: int) -> str:

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import orjson
 
 from calibkit.cli_support import UserError, atomic_write_bytes, atomic_write_text
 from converters.rotations import matrix_quaternions
@@ -94,8 +95,13 @@ def log_and_map(logfile: str, vehicle: str, date: str, location: str) -> tuple[d
 
 
 def dumps(rows) -> str:
-    """Canonical JSON text (sorted keys, no NaN) so equal tables give equal bytes (rows are trees: no cycle check)."""
-    return json.dumps(rows, sort_keys=True, allow_nan=False, check_circular=False) + "\n"
+    """Canonical compact JSON text (sorted keys, shortest float repr, no NaN or infinity) and a newline, so equal
+    tables give equal bytes. orjson writes NaN and infinity as ``null``; a text holding ``null`` is therefore
+    redone by :mod:`json`, which rejects them (and writes a genuine None in the same compact form)."""
+    data = orjson.dumps(rows, option=orjson.OPT_SORT_KEYS | orjson.OPT_SERIALIZE_NUMPY)
+    if b"null" in data:
+        return json.dumps(rows, sort_keys=True, allow_nan=False, ensure_ascii=False, separators=(",", ":")) + "\n"
+    return data.decode() + "\n"
 
 
 def write_fragment(out: Path, scene_name: str, tables: dict[str, list[dict]], split: str,
@@ -202,7 +208,7 @@ def merge_fragments(out: Path, version: str, scene_names: list[str]) -> Merged:
     for record in merged.shared["map"]:
         atomic_write_bytes(out / record["filename"], map_png())
     for name in TABLES:
-        text = dumps(merged.shared[name]) if name in shared else "[" + ", ".join(texts[name]) + "]\n"
+        text = dumps(merged.shared[name]) if name in shared else "[" + ",".join(texts[name]) + "]\n"
         atomic_write_text(folder / f"{name}.json", text)
     atomic_write_text(folder / "splits.json", dumps({k: splits[k] for k in sorted(splits)}))
     return merged

@@ -1,24 +1,26 @@
 """Running a conversion: scene planning, sharding, resuming, workers, progress, merge and the report.
 
 A dataset module provides ``plan_scenes(source, subsample, options) -> [ScenePlan]`` (``name``, ``split``,
-``frames``; with ``--skip-bad`` a scene whose sequence-level input is bad is planned with its ``error``) and
-``convert_scene(source, out, plan, options) -> SceneResult`` (``tables``, ``skipped``). With ``--skip-bad`` a bad
-frame is skipped by the dataset module, a bad scene or sequence here (listed with ``"frame": null`` in the report);
-without it either stops the run. Scenes are the unit of work:
-``--shard I/N`` (0 <= I < N) takes every N-th scene of the sorted plan starting at I; the worker that converts a
-scene commits it as a fragment (:mod:`converters.nuscenes_store`), so ``--resume`` skips it; the run that finds every
-fragment present merges them into the store and writes ``conversion_report.json``. Every run records its plan
-(dataset, version, all scene names, options) in ``OUT/.plan.json``, so shards converted into separate folders can be
-joined by :mod:`converters.merge_cli`.
+``frames``; with ``--skip-bad`` a scene whose sequence-level input is bad is planned with its ``error``),
+``convert_frames(source, out, plan, frames, options) -> FrameBatch``, which writes the sensor files of a run of the
+scene's frames and returns one record per converted frame, and ``scene_tables(source, plan, records, options) ->
+tables``, the scene's rows from the records of all its frames in order. With ``--skip-bad`` a bad frame is skipped
+by the dataset module, a bad scene or sequence here (listed with ``"frame": null`` in the report); without it either
+stops the run. ``--shard I/N`` (0 <= I < N) takes every N-th scene of the sorted plan starting at I. With several
+workers a scene's frames are converted in runs of up to ``RUN_FRAMES`` on any worker and its tables on the worker that
+finishes it, so the work spreads evenly whatever the number and length of the scenes; the tables do not depend on
+how the frames were split. The scene's fragment (:mod:`converters.nuscenes_store`) commits it, so ``--resume``
+skips it; the run that finds every fragment present merges them into the store and writes
+``conversion_report.json``. Every run records its plan (dataset, version, all scene names, options) in
+``OUT/.plan.json``, so shards converted into separate folders can be joined by :mod:`converters.merge_cli`.
 """
 from __future__ import annotations
 
-import contextlib
 import importlib
 import json
 import sys
 from collections import Counter
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,9 +28,10 @@ from tqdm import tqdm
 
 from calibkit.cli_support import UserError, atomic_write_text
 from converters.nuscenes_store import FRAGMENTS, Merged, dumps, fragment_done, merge_fragments, write_fragment
-from converters.work import BadInput, SceneResult, ScenePlan, read_json
+from converters.work import BadInput, FrameBatch, ScenePlan, read_json
 
 REPORT = "conversion_report.json"
+RUN_FRAMES = 16         # most frames per unit of work (fewer in small runs); the store does not depend on it
 PLAN = ".plan.json"
 
 
@@ -74,20 +77,85 @@ def _remove_temporaries(out: Path) -> None:
             path.unlink(missing_ok=True)
 
 
-def _convert(job) -> ScenePlan:
-    """Convert one scene and commit its fragment; with ``--skip-bad`` a scene-level bad input (found while planning
-    or converting) becomes an empty fragment that lists it."""
-    module_name, source, out, plan, options = job
+def _convert_frames(job) -> FrameBatch | str:
+    """Convert a run of a scene's frames; with ``--skip-bad`` a scene-level bad input comes back as its message."""
+    module_name, source, out, plan, frames, options = job
     try:
-        if plan.error:
-            raise BadInput(plan.error)
-        result = importlib.import_module(module_name).convert_scene(source, out, plan, options)
+        return importlib.import_module(module_name).convert_frames(source, out, plan, frames, options)
     except BadInput as error:
         if not options.skip_bad:
             raise
-        result = SceneResult(tables={}, skipped=[{"scene": plan.name, "frame": None, "error": str(error)}])
-    write_fragment(out, plan.name, result.tables, plan.split, result.skipped)
+        return str(error)
+
+
+def _finish_scene(job) -> ScenePlan:
+    """Build the tables of a scene from the batches of its frames and commit its fragment; with ``--skip-bad`` a
+    scene-level bad input (found while planning or converting) becomes an empty fragment that lists it."""
+    module_name, source, out, plan, batches, options = job
+    try:
+        error = plan.error or next((b for b in batches if isinstance(b, str)), "")
+        if error:
+            raise BadInput(error)
+        records = [record for batch in batches for record in batch.records]
+        tables = importlib.import_module(module_name).scene_tables(source, plan, records, options)
+        skipped = [entry for batch in batches for entry in batch.skipped]
+    except BadInput as error:
+        if not options.skip_bad:
+            raise
+        tables, skipped = {}, [{"scene": plan.name, "frame": None, "error": str(error)}]
+    write_fragment(out, plan.name, tables, plan.split, skipped)
     return plan
+
+
+def frame_runs(plan: ScenePlan, size: int) -> list[tuple]:
+    """The scene's frames in consecutive runs of at most ``size`` (one empty run for a scene without frames)."""
+    return [plan.frames[i:i + size] for i in range(0, len(plan.frames), size)] or [()]
+
+
+def _run_serial(jobs: list, bar) -> None:
+    for module_name, source, out, plan, options in jobs:
+        batches = []
+        for frames in frame_runs(plan, RUN_FRAMES):
+            batches.append(_convert_frames((module_name, source, out, plan, frames, options)))
+            bar.update(len(frames))
+        _finish_scene((module_name, source, out, plan, batches, options))
+
+
+def _run_parallel(jobs: list, workers: int, size: int, bar) -> None:
+    """Runs of ``size`` frames of the scenes in plan order on ``workers`` processes, at most two per worker queued
+    so that a finished scene's tables go to the next free worker (its fragment is committed early, for
+    ``--resume``)."""
+    runs = iter([(index, number, frames) for index, (*_, plan, _) in enumerate(jobs)
+                 for number, frames in enumerate(frame_runs(plan, size))])
+    batches = [[None] * len(frame_runs(job[3], size)) for job in jobs]
+    pool = ProcessPoolExecutor(workers)
+    try:
+        pending = {}
+        while True:
+            while len(pending) < 2 * workers and (run := next(runs, None)):
+                index, number, frames = run
+                module_name, source, out, plan, options = jobs[index]
+                future = pool.submit(_convert_frames, (module_name, source, out, plan, frames, options))
+                pending[future] = (index, number, len(frames))
+            if not pending:
+                break
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for future in done:
+                index, number, count = pending.pop(future)
+                result = future.result()
+                if number is None:
+                    continue
+                bar.update(count)
+                batches[index][number] = result
+                if all(batch is not None for batch in batches[index]):
+                    module_name, source, out, plan, options = jobs[index]
+                    finish = pool.submit(_finish_scene, (module_name, source, out, plan, batches[index], options))
+                    pending[finish] = (index, None, 0)
+                    batches[index] = []
+    except BaseException:
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown()
 
 
 def convert(module, source: Path, out: Path, run: RunOptions, options) -> dict | None:
@@ -104,12 +172,13 @@ def convert(module, source: Path, out: Path, run: RunOptions, options) -> dict |
     index, count = run.shard
     todo = [p for p in plans[index::count] if not fragment_done(out, p.name)]
     jobs = [(module.__name__, source, out, plan, options) for plan in todo]
-    parallel = run.workers > 1 and len(jobs) > 1
     with tqdm(total=sum(len(p.frames) for p in todo), desc=module.DATASET, unit="frame",
-              disable=not run.progress, file=sys.stderr) as bar, \
-            (ProcessPoolExecutor(min(run.workers, len(jobs))) if parallel else contextlib.nullcontext()) as pool:
-        for plan in (pool.map(_convert, jobs) if parallel else map(_convert, jobs)):
-            bar.update(len(plan.frames))
+              disable=not run.progress, file=sys.stderr) as bar:
+        frames = sum(len(p.frames) for p in todo)
+        if run.workers > 1 and frames > 1:
+            _run_parallel(jobs, run.workers, max(1, min(RUN_FRAMES, frames // (4 * run.workers))), bar)
+        else:
+            _run_serial(jobs, bar)
     remaining = [p.name for p in plans if not fragment_done(out, p.name)]
     if remaining:
         print(f"{module.DATASET}: shard {index}/{count} done; {len(remaining)} of {len(plans)} scenes remain for "

@@ -42,16 +42,17 @@ def resolved_folder(folder: Path) -> Path:
 def place_image(source: Path, target: Path, mode: str) -> None:
     """Link (absolute symbolic link to the resolved source) or copy an image into the store, atomically."""
     if mode == "link":
-        temporary, link = target.with_name(f".{target.name}.link.tmp"), resolved(source)
+        link = resolved(source)
         try:
-            temporary.symlink_to(link)
+            target.symlink_to(link)        # a symbolic link appears whole: atomic by itself
         except FileNotFoundError:          # first file of a new folder
             target.parent.mkdir(parents=True, exist_ok=True)
+            target.symlink_to(link)
+        except FileExistsError:            # a re-run or resume: replaced through a temporary link
+            temporary = target.with_name(f".{target.name}.link.tmp")
+            temporary.unlink(missing_ok=True)
             temporary.symlink_to(link)
-        except FileExistsError:            # left by a killed run
-            temporary.unlink()
-            temporary.symlink_to(link)
-        temporary.replace(target)
+            temporary.replace(target)
     elif mode == "copy":
         atomic_write_bytes(target, source.read_bytes())
     else:

@@ -1,4 +1,4 @@
-"""The unit of conversion work shared by the dataset converters: a planned scene, the options and the result."""
+"""The units of conversion work shared by the dataset converters: a planned scene, the options, a batch of frames."""
 from __future__ import annotations
 
 import json
@@ -34,8 +34,9 @@ class Options:
 
 
 @dataclass
-class SceneResult:
-    tables: dict               # table name -> rows of this scene (shared records included)
+class FrameBatch:
+    """What converting a run of a scene's frames gives the scene's tables (sent back from worker processes)."""
+    records: list = field(default_factory=list)   # one dataset-specific record per converted frame, in frame order
     skipped: list = field(default_factory=list)   # {"scene", "frame", "error"} of skipped bad input
 
 

@@ -15,12 +15,13 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
+from converters.background import BackgroundWriter
 from converters.synth.boxes import points_in_boxes, transform_box
 from converters.synth.camera_view import camera_view
 from converters.synth.geometry import invert_pose, pose_matrix
 from converters.synth.kitti360 import timestamp_text
 from converters.synth.lidar import os1_128_pattern, os1_metadata, simulate_scan
-from converters.synth.output import (GROUND_TRUTH_NAME, BackgroundWriter, rounded, write_bytes, write_json, write_png,
+from converters.synth.output import (GROUND_TRUTH_NAME, rounded, write_bytes, write_json, write_png,
                                      write_text)
 from converters.synth.raycast import Caster
 from converters.synth.render import render, within_field_of_view

@@ -22,11 +22,12 @@ from calibkit.io.ocam_txt import format_ocam, parse_ocam
 from tqdm import tqdm
 
 from converters.fisheye3dod import carla_matrix
+from converters.background import BackgroundWriter
 from converters.synth.boxes import points_in_boxes, transform_box
 from converters.synth.camera_view import camera_view
 from converters.synth.geometry import invert_pose, pose_matrix
 from converters.synth.lidar import carla_lidar_pattern, simulate_scan
-from converters.synth.output import (GROUND_TRUTH_NAME, BackgroundWriter, rounded, write_bytes, write_json, write_png,
+from converters.synth.output import (GROUND_TRUTH_NAME, rounded, write_bytes, write_json, write_png,
                                      write_text)
 from converters.synth.raycast import Caster
 from converters.synth.render import render, within_field_of_view

@@ -18,6 +18,7 @@ from calibkit.io.kitti360_calib import read_transforms
 from calibkit.rig import kitti360_calibration_dir
 from tqdm import tqdm
 
+from converters.background import BackgroundWriter
 from converters.synth.boxes import part_box, points_in_boxes, transform_box
 from converters.synth.camera_view import camera_view
 from converters.synth.catalogue import KITTI360_LABEL_IDS
@@ -26,7 +27,7 @@ from converters.synth.kitti360_semantics import WindowAccumulator, static_labels
 from converters.synth.kitti360_xml import XmlBox, format_bboxes
 from converters.synth.lidar import hdl64e_pattern, simulate_scan
 from converters.synth.materials import BASE_COLOURS
-from converters.synth.output import (GROUND_TRUTH_NAME, BackgroundWriter, rounded, write_bytes, write_json, write_png,
+from converters.synth.output import (GROUND_TRUTH_NAME, rounded, write_bytes, write_json, write_png,
                                      write_text)
 from converters.synth.raycast import Caster
 from converters.synth.render import render

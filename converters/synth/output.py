@@ -1,14 +1,12 @@
-"""Writing a replica: a staging folder next to OUT renamed into place at the end, PNG/text/JSON helpers and a
-background writer thread."""
+"""Writing a replica: a staging folder next to OUT renamed into place at the end, PNG/text/JSON helpers (files are
+written on :class:`converters.background.BackgroundWriter`'s thread)."""
 from __future__ import annotations
 
-import collections
 import contextlib
 import json
 import os
 import shutil
 import tempfile
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import cv2
@@ -51,33 +49,6 @@ def write_png(path: Path, rgb: np.ndarray) -> None:
     if not ok:
         raise RuntimeError(f"PNG encoding failed for {path}")
     write_bytes(path, data.tobytes())
-
-
-class BackgroundWriter:
-    """Runs file writes on one worker thread (cv2's PNG encoder releases the GIL, so encoding overlaps the next
-    frame's simulation).  At most ``backlog`` writes wait; the first failure is raised by a later ``submit`` or on
-    leaving the ``with`` block, which waits for every write."""
-
-    def __init__(self, backlog: int = 8):
-        self._pool = ThreadPoolExecutor(1, thread_name_prefix="synth-writer")
-        self._pending: collections.deque = collections.deque()
-        self._backlog = backlog
-
-    def submit(self, function, *args) -> None:
-        self._pending.append(self._pool.submit(function, *args))
-        while self._pending and (len(self._pending) > self._backlog or self._pending[0].done()):
-            self._pending.popleft().result()
-
-    def __enter__(self) -> "BackgroundWriter":
-        return self
-
-    def __exit__(self, exc_type, *_) -> None:
-        if exc_type is not None:             # failing already: drop what has not started
-            for future in self._pending:
-                future.cancel()
-        self._pool.shutdown(wait=True)
-        while exc_type is None and self._pending:
-            self._pending.popleft().result()
 
 
 def write_json(path: Path, document, indent: int | None = None) -> None:

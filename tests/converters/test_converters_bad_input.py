@@ -67,10 +67,11 @@ def test_bad_input_stops_with_one_line_naming_the_file(case, replica_copy, tmp_p
     assert not (out / "v1.0-kitti360").exists()
 
 
-def test_skip_bad_skips_the_frame_and_reports_it(replica_copy, tmp_path):
+@pytest.mark.parametrize("workers", ["1", "2"])
+def test_skip_bad_skips_the_frame_and_reports_it(workers, replica_copy, tmp_path):
     truncate(replica_copy / SCAN)
     out = tmp_path / "store"
-    assert convertkit(["kitti360", str(replica_copy), str(out), "--quiet", "--skip-bad"]) == 0
+    assert convertkit(["kitti360", str(replica_copy), str(out), "--quiet", "--skip-bad", "--workers", workers]) == 0
     report = json.loads((out / "conversion_report.json").read_text())
     assert report["samples"] == 3
     assert len(report["skipped"]) == 1 and report["skipped"][0]["frame"] == 2

@@ -55,7 +55,7 @@ def test_mismatched_plans_and_fragments_stop(kitti360_shards, fisheye3dod_store,
     shutil.copytree(kitti360_shards[1], changed, symlinks=True)
     other = shutil.copytree(kitti360_shards[0], tmp_path / "other", symlinks=True)
     fragment = next((other / ".fragments").glob("*.json"))
-    fragment.write_text(fragment.read_text().replace('"nbr_samples": 2', '"nbr_samples": 3'))
+    fragment.write_text(fragment.read_text().replace('"nbr_samples":2', '"nbr_samples":3'))
     assert convertkit(["merge", str(kitti360_shards[0]), str(other), str(changed), str(tmp_path / "m2")]) == 2
     assert "differs from" in capsys.readouterr().err
 

@@ -9,8 +9,16 @@ from collections import Counter
 import pytest
 
 from converters.cli import main as convertkit
+from converters.nuscenes_store import dumps
 
 VERSIONS = {"kitti360": "v1.0-kitti360", "fisheye3dod": "v1.0-fisheye3dod", "dur360bev": "v1.0-dur360bev"}
+
+
+def keys_sorted(value) -> bool:
+    """Every object in the parsed JSON ``value`` has its keys in sorted order."""
+    if isinstance(value, dict):
+        return list(value) == sorted(value) and all(keys_sorted(v) for v in value.values())
+    return all(keys_sorted(v) for v in value) if isinstance(value, list) else True
 
 
 @pytest.mark.parametrize("dataset", VERSIONS)
@@ -18,8 +26,8 @@ def test_report_counts_equal_the_tables(dataset, request):
     store = request.getfixturevalue(f"{dataset}_store")
     texts = {p.stem: p.read_text() for p in (store / VERSIONS[dataset]).glob("*.json")}
     tables = {name: json.loads(text) for name, text in texts.items()}
-    for name, text in texts.items():
-        assert text == json.dumps(tables[name], sort_keys=True) + "\n", name
+    for name, text in texts.items():       # canonical: re-encoding the parsed table gives the same bytes
+        assert text == dumps(tables[name]) and keys_sorted(tables[name]), name
     report = json.loads((store / "conversion_report.json").read_text())
     categories = {c["token"]: c["name"] for c in tables["category"]}
     instance_class = {i["token"]: categories[i["category_token"]] for i in tables["instance"]}
@@ -42,3 +50,11 @@ def test_damaged_fragment_stops_the_merge(kitti360_replica, kitti360_store, tmp_
     message = capsys.readouterr().err.strip()
     assert len(message.splitlines()) == 1 and str(fragment) in message and "unreadable scene fragment" in message
     assert not (out / VERSIONS["kitti360"]).exists()
+
+
+def test_canonical_json_rejects_non_finite_numbers():
+    for value in (float("nan"), float("inf"), -float("inf")):
+        with pytest.raises(ValueError):
+            dumps([{"translation": [0.0, value, 1.0]}])
+    assert dumps([{"b": None, "a": [1e-07, "é"]}]) == '[{"a":[1e-07,"é"],"b":null}]\n'
+    assert json.loads(dumps({"z": 0.1, "a": 1e-05})) == {"a": 1e-05, "z": 0.1}

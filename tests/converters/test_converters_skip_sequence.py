@@ -75,15 +75,18 @@ def test_both_sequences_convert_when_good(kitti360_replica, tmp_path):
     assert sorted(s["name"][:13] for s in scenes) == ["kitti360-0000"] * 2 + ["kitti360-0002"] * 2
 
 
-def test_fisheye3dod_bad_scene_metadata_skips_the_scene(fisheye3dod_replica, tmp_path, capsys):
-    """A corrupt sensor_metadata.txt makes its scene bad: listed with --skip-bad, a stop without it."""
+@pytest.mark.parametrize("workers", ["1", "2"])
+def test_fisheye3dod_bad_scene_metadata_skips_the_scene(workers, fisheye3dod_replica, tmp_path, capsys):
+    """A corrupt sensor_metadata.txt makes its scene bad: listed with --skip-bad, a one-line stop without it."""
     root = tmp_path / "source"
     shutil.copytree(fisheye3dod_replica, root)
     path = sorted(root.glob("*/*/lidar/sensor_metadata.txt"))[0]
     path.write_text("garbage\n")
-    assert convertkit(["fisheye3dod", str(root), str(tmp_path / "stop"), "--quiet"]) == 2
-    assert str(path) in capsys.readouterr().err
-    assert convertkit(["fisheye3dod", str(root), str(tmp_path / "skip"), "--quiet", "--skip-bad"]) == 0
+    assert convertkit(["fisheye3dod", str(root), str(tmp_path / "stop"), "--quiet", "--workers", workers]) == 2
+    message = capsys.readouterr().err.strip()
+    assert str(path) in message and len(message.splitlines()) == 1
+    assert convertkit(["fisheye3dod", str(root), str(tmp_path / "skip"), "--quiet", "--skip-bad",
+                       "--workers", workers]) == 0
     report = json.loads((tmp_path / "skip" / "conversion_report.json").read_text())
     assert report["skipped"] and all(s["frame"] is None and str(path) in s["error"] for s in report["skipped"])
     assert report["samples"] == 0

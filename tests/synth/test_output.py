@@ -4,7 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from converters.synth.output import BackgroundWriter, write_bytes, write_png
+from converters.background import BackgroundWriter
+from converters.synth.output import write_bytes, write_png
 
 
 def test_all_writes_are_done_on_leaving_the_block(tmp_path):
