@@ -4,14 +4,15 @@ For each dataset a replica is simulated once (``--frames`` frames at ``--scale``
 frame and the floor both grow with the scan size, the fixed cost of a run does not); ``--replicas DIR`` keeps the
 replicas for later runs. The floor is reading every source scan and writing it back to a scratch folder. The floor
 and the 1- and 2-worker conversions are measured ``--repeats`` times, interleaved and each after a sync so that all
-meet the same page-cache state, and the fastest of each counts. Printed per converter: frames/s with 1 and 2
-workers, time / floor time (target <= 2), the 2-worker speed-up (target near 2, bounded by the machine's own
-2-process scaling, measured first; workers take runs of a scene's frames, so it does not depend on the number of
-scenes) and the CPU seconds of each run (this process and its workers: equal CPU means no parallel overhead,
-whatever the machine's load). KITTI-360 and Fisheye3DOD images are linked; Dur360BEV's hemispheres must be decoded
-from the dual-fisheye frame and encoded, so its line adds a second floor that also does that (read and decode every
-frame PNG, encode and write its two hemisphere PNGs) and the time against it.
-Run: ``.venv/bin/python bench/convert.py [--frames 100] [--scale 1] [--replicas DIR] [--repeats 3]``.
+meet the same page-cache state, and the fastest of each counts: with the source in the page cache (warm) and, with
+``--cold``, read from disk after dropping the cache (a whole dataset does not fit in memory). Printed per
+converter: frames/s with 1 and 2 workers, time / floor time (target <= 2), the 2-worker speed-up (target near 2,
+bounded by the machine's own 2-process scaling, measured first; workers take runs of a scene's frames, so it does
+not depend on the number of scenes) and the CPU seconds of each run (this process and its workers: equal CPU means
+no parallel overhead, whatever the machine's load). KITTI-360 and Fisheye3DOD images are linked; Dur360BEV's
+hemispheres must be decoded from the dual-fisheye frame and encoded, so its warm line adds a second floor that also
+does that (read and decode every frame PNG, encode and write its two hemisphere PNGs) and the time against it.
+Run: ``.venv/bin/python bench/convert.py [--frames 100] [--scale 1] [--replicas DIR] [--repeats 3] [--cold]``.
 """
 from __future__ import annotations
 
@@ -31,6 +32,7 @@ from converters.cli import main as convertkit
 
 SCANS = {"kitti360": "data_3d_raw/*/velodyne_points/data/*.bin", "fisheye3dod": "*/*/lidar/*.bin",
          "dur360bev": "ouster_points/data/*.bin"}
+DROP_CACHES = Path("/proc/sys/vm/drop_caches")
 DERIVED_IMAGES = {"dur360bev": "image/data/*.png"}    # dual-fisheye frames whose hemispheres are written
 
 
@@ -73,9 +75,12 @@ def hemispheres_floor(replica: Path, pattern: str, scratch: Path) -> float:
     return time.perf_counter() - start
 
 
-def measured(step, scratch: Path):
-    """``step()`` after ``os.sync()``; the ``scratch`` folder it writes is removed afterwards."""
+def measured(step, scratch: Path, cold: bool):
+    """``step()`` after ``os.sync()`` (and, when ``cold``, after dropping the page cache, as when a dataset larger
+    than the memory is read from disk); the ``scratch`` folder it writes is removed afterwards."""
     os.sync()
+    if cold:
+        DROP_CACHES.write_text("1\n")
     result = step()
     shutil.rmtree(scratch)
     return result
@@ -100,7 +105,11 @@ def main() -> None:
     parser.add_argument("--scale", type=float, default=1.0)
     parser.add_argument("--replicas", type=Path, help="folder keeping the replicas between runs")
     parser.add_argument("--repeats", type=int, default=3, help="interleaved measurements; the fastest of each counts")
+    parser.add_argument("--cold", action="store_true", help="also measure with the page cache dropped before each "
+                        "measurement (needs write access to /proc/sys/vm/drop_caches)")
     args = parser.parse_args()
+    if args.cold and not os.access(DROP_CACHES, os.W_OK):
+        parser.error(f"--cold needs write access to {DROP_CACHES}")
     print(f"machine: 2 processes run a pure-Python loop {machine_scaling():.2f}x faster than 1 (the bound on the "
           "2-worker speed-up below)")
     with tempfile.TemporaryDirectory(prefix="bench-convert-") as folder:
@@ -112,25 +121,28 @@ def main() -> None:
                 assert convertkit(["synth", dataset, str(replica), "--frames", str(args.frames), "--seed", "11",
                                    "--scale", str(args.scale), "--quiet"]) == 0
             frames = len(list(replica.glob(pattern)))
-            timed_conversion(dataset, replica, root / "warm", 1)   # warm the page cache and imports
+            timed_conversion(dataset, replica, root / "warm", 1)   # imports, numba's cache and the page cache
             shutil.rmtree(root / "warm")
-            floors, runs = [], {1: [], 2: []}
-            for repeat in range(args.repeats):    # interleaved, each after a sync: the same page-cache state
-                floors.append(measured(lambda: io_floor(replica, pattern, root / "floor"), root / "floor"))
-                for workers, times in runs.items():
-                    times.append(measured(lambda: timed_conversion(dataset, replica, root / "out", workers),
-                                          root / "out"))
-            floor = min(floors)
-            (one, one_cpu), (two, two_cpu) = (min(times) for times in runs.values())
-            line = (f"{dataset:12s} {frames} frames: 1 worker {frames / one:7.1f} frames/s "
-                    f"({one / floor:5.1f}x the I/O floor of {frames / floor:7.1f} frames/s")
+            images = None
             if dataset in DERIVED_IMAGES:
                 images = min(hemispheres_floor(replica, DERIVED_IMAGES[dataset], root / f"images{k}")
                              for k in range(3))
-                with_images = floor + images
-                line += f"; {one / with_images:4.2f}x the floor with hemisphere PNGs of {frames / with_images:5.1f}"
-            print(f"{line}), 2 workers {frames / two:7.1f} frames/s (speed-up {one / two:4.2f}); "
-                  f"CPU {one_cpu:.2f} s / {two_cpu:.2f} s")
+            for cold in ([False, True] if args.cold else [False]):
+                floors, runs = [], {1: [], 2: []}
+                for repeat in range(args.repeats):    # interleaved, each after a sync: the same page-cache state
+                    floors.append(measured(lambda: io_floor(replica, pattern, root / "floor"), root / "floor", cold))
+                    for workers, times in runs.items():
+                        times.append(measured(lambda: timed_conversion(dataset, replica, root / "out", workers),
+                                              root / "out", cold))
+                floor = min(floors)
+                (one, one_cpu), (two, two_cpu) = (min(times) for times in runs.values())
+                line = (f"{dataset:12s} {frames} frames, {'cold' if cold else 'warm'} cache: 1 worker "
+                        f"{frames / one:6.1f} frames/s ({one / floor:4.1f}x the I/O floor of {frames / floor:6.1f}")
+                if images is not None and not cold:
+                    line += f"; {one / (floor + images):4.2f}x the floor with hemisphere PNGs of " \
+                            f"{frames / (floor + images):5.1f}"
+                print(f"{line}), 2 workers {frames / two:6.1f} frames/s (speed-up {one / two:4.2f}); "
+                      f"CPU {one_cpu:.2f} s / {two_cpu:.2f} s")
             for path in root.glob("images*"):
                 shutil.rmtree(path)
 

@@ -38,6 +38,11 @@ def count_points_in_boxes(points: np.ndarray, transforms: np.ndarray, cell: floa
     return counts
 
 
+def warm_up_counting() -> None:
+    """Compile (or load from numba's cache) the counting loop for the scans' float32 ``(N, 3)`` column views."""
+    count_points_in_boxes(np.zeros((1, 4), dtype=np.float32)[:, :3], np.eye(4)[None])
+
+
 def box_grid(low: np.ndarray, high: np.ndarray, cell: float):
     """The cells each rectangle ``low``..``high`` (B, 2) meets, as ``(origin (2,), 1 / cell size, rows,
     start (C + 1,), boxes (L,))``: the boxes of cell ``k = column * rows + row`` are ``boxes[start[k]:start[k+1]]``.

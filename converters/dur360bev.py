@@ -219,9 +219,10 @@ def camera_record(camera, source: str, channel: str, pose: np.ndarray, window) -
                 camera_intrinsic=intrinsic, camera_model=model, **pose_record(pose))
 
 
-def frame_inputs(root: Path, stem: str, index: int, stamps: dict):
-    """The points ``(N, 5)``, labels, T_global<-lidar and upright hemisphere images of a frame; BadInput naming the
-    file when one is missing or bad."""
+def frame_inputs(root: Path, stem: str, stamps: dict, position: dict):
+    """The points ``(N, 5)``, labels, T_global<-lidar and upright hemisphere images of the frame ``stem`` (at
+    ``position[stem]`` in the index); BadInput naming the file when one is missing or bad."""
+    index = position[stem]
     points = read_points(root / "ouster_points" / "data" / f"{stem}.bin")
     labels = read_labels(root / "labels" / "data" / f"{stem}.txt")
     world_from_lidar = read_oxts(root / "oxts" / "data" / f"{stem}.txt")
@@ -249,14 +250,8 @@ def convert_frames(root: Path, out: Path, plan: ScenePlan, frames: tuple, option
     crop = options.crop if options.images == "crop" else None
     batch = FrameBatch()
     with BackgroundWriter() as background:
-        for stem in frames:
-            try:
-                points, labels, world_from_lidar, images = frame_inputs(root, stem, position[stem], stamps)
-            except BadInput as error:
-                if not options.skip_bad:
-                    raise
-                batch.skipped.append({"scene": plan.name, "frame": stem, "error": str(error)})
-                continue
+        read = functools.partial(frame_inputs, root, stamps=stamps, position=position)
+        for stem, (points, labels, world_from_lidar, images) in batch.readable(plan, frames, read, options.skip_bad):
             background.submit(write_lidar, points, out / filename(LIDAR, stem))
             sizes = {}
             for channel, image in images.items():

@@ -227,15 +227,9 @@ def convert_frames(root: Path, out: Path, plan: ScenePlan, frames: tuple, option
     windows = crop_windows(root, plan, options.crop if options.images == "crop" else None)
     batch = FrameBatch()
     with BackgroundWriter() as background:
-        for frame_id in frames:
-            try:
-                points, labels, boxes, images, crops = frame_inputs(folder, frame_id, lidar_poses, camera_poses,
-                                                                    camera, windows)
-            except BadInput as error:
-                if not options.skip_bad:
-                    raise
-                batch.skipped.append({"scene": plan.name, "frame": frame_id, "error": str(error)})
-                continue
+        read = functools.partial(frame_inputs, folder, lidar_poses=lidar_poses, camera_poses=camera_poses,
+                                 camera=camera, windows=windows)
+        for frame_id, (points, labels, boxes, images, crops) in batch.readable(plan, frames, read, options.skip_bad):
             for channel, source in images.items():
                 background.submit(store_image, out / camera_filename(plan.source, channel, frame_id), options.images,
                                   source, crops.get(channel))

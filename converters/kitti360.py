@@ -259,14 +259,8 @@ def convert_frames(root: Path, out: Path, plan: ScenePlan, frames: tuple, option
     pose_from_velo = np.linalg.inv(FLU_FROM_FRD) @ calibration.ego_from_velo
     batch = FrameBatch()
     with BackgroundWriter() as background:
-        for frame in frames:
-            try:
-                scan, images, crops = frame_inputs(folders, data, frame, calibration.cameras, windows)
-            except BadInput as error:
-                if not options.skip_bad:
-                    raise
-                batch.skipped.append({"scene": plan.name, "frame": frame, "error": str(error)})
-                continue
+        read = functools.partial(frame_inputs, folders, data, cameras=calibration.cameras, windows=windows)
+        for frame, (scan, images, crops) in batch.readable(plan, frames, read, options.skip_bad):
             for channel, source in images.items():
                 background.submit(store_image, out / camera_filename(plan.source, channel, frame), options.images,
                                   source, crops.get(channel))

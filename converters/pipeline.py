@@ -27,6 +27,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from calibkit.cli_support import UserError, atomic_write_text
+from converters.boxes import warm_up_counting
 from converters.nuscenes_store import FRAGMENTS, Merged, dumps, fragment_done, merge_fragments, write_fragment
 from converters.work import BadInput, FrameBatch, ScenePlan, read_json
 
@@ -128,6 +129,7 @@ def _run_parallel(jobs: list, workers: int, size: int, bar) -> None:
     runs = iter([(index, number, frames) for index, (*_, plan, _) in enumerate(jobs)
                  for number, frames in enumerate(frame_runs(plan, size))])
     batches = [[None] * len(frame_runs(job[3], size)) for job in jobs]
+    warm_up_counting()                      # compiled or loaded once here; the forked workers inherit it
     pool = ProcessPoolExecutor(workers)
     try:
         pending = {}

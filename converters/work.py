@@ -39,6 +39,19 @@ class FrameBatch:
     records: list = field(default_factory=list)   # one dataset-specific record per converted frame, in frame order
     skipped: list = field(default_factory=list)   # {"scene", "frame", "error"} of skipped bad input
 
+    def readable(self, plan: ScenePlan, frames, read, skip_bad: bool):
+        """``(frame, read(frame))`` for each of ``frames`` whose inputs read without BadInput; with ``skip_bad`` the
+        others are listed in ``skipped``, without it the first BadInput stops."""
+        for frame in frames:
+            try:
+                inputs = read(frame)
+            except BadInput as error:
+                if not skip_bad:
+                    raise
+                self.skipped.append({"scene": plan.name, "frame": frame, "error": str(error)})
+                continue
+            yield frame, inputs
+
 
 def read_text(path: Path) -> str:
     try:
