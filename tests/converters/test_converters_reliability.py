@@ -12,6 +12,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from converters.cli import main as convertkit
 
 VERSION = "v1.0-kitti360"
@@ -54,9 +56,10 @@ def test_copied_images_equal_the_sources(kitti360_replica, kitti360_store, tmp_p
     assert not any(p.is_symlink() for p in (tmp_path / "copy").rglob("*"))
 
 
-def test_resume_after_a_crash_ends_identical(kitti360_replica, kitti360_store, tmp_path):
+@pytest.mark.parametrize("workers", ["1", "2"])
+def test_resume_after_a_crash_ends_identical(workers, kitti360_replica, kitti360_store, tmp_path):
     """State a run killed during its second scene leaves: one fragment, sensor files of a half-done scene, a temporary
-    file of an interrupted atomic write, no tables."""
+    file of an interrupted atomic write, no tables; resumed with 1 or 2 workers."""
     out = tmp_path / "crashed"
     shutil.copytree(kitti360_store, out, symlinks=True)
     shutil.rmtree(out / VERSION)
@@ -67,7 +70,7 @@ def test_resume_after_a_crash_ends_identical(kitti360_replica, kitti360_store, t
     lidar.write_bytes(lidar.read_bytes()[:100])
     (lidar.parent / f".{lidar.name}.x1y2.tmp").write_bytes(b"partial")
     assert convert(kitti360_replica, out) == 2          # refuses to mix with an unfinished run without --resume
-    assert convert(kitti360_replica, out, "--resume") == 0
+    assert convert(kitti360_replica, out, "--resume", "--workers", workers) == 0
     assert snapshot(out, False) == snapshot(kitti360_store, False)
 
 
