@@ -21,6 +21,7 @@ import json
 import sys
 from collections import Counter
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -154,6 +155,10 @@ def _run_parallel(jobs: list, workers: int, size: int, bar) -> None:
                     finish = pool.submit(_finish_scene, (module_name, source, out, plan, batches[index], options))
                     pending[finish] = (index, None, 0)
                     batches[index] = []
+    except BrokenProcessPool:
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise UserError("a worker process died (killed, e.g. for lack of memory); the scenes committed so far are "
+                        "kept: run again with --resume (and fewer --workers)") from None
     except BaseException:
         pool.shutdown(wait=True, cancel_futures=True)
         raise
