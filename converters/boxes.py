@@ -70,12 +70,19 @@ def box_grid(low: np.ndarray, high: np.ndarray, cell: float):
 @numba.njit(cache=True, nogil=True)
 def _count_listed_boxes(points, origin_x, origin_y, scale, rows, start, listed, inverse, centre, counts):
     """Add to ``counts`` (B,) the points (N, >= 3) inside each box listed in their cell (``inverse`` (B, 3, 3) of
-    the boxes' linear parts, ``centre`` (B, 3)); the cell arithmetic is :func:`box_grid`'s."""
+    the boxes' linear parts, ``centre`` (B, 3)); the cell arithmetic is :func:`box_grid`'s. Every point's cell comes
+    first (a tight loop), then only the points of cells with boxes are tested."""
     last_cell = len(start) - 2
+    cells = np.empty(points.shape[0], dtype=np.int64)
     for i in range(points.shape[0]):
+        column = np.int64((np.float64(points[i, 0]) - origin_x) * scale)
+        cells[i] = min(max(column * rows + np.int64((np.float64(points[i, 1]) - origin_y) * scale), 0), last_cell)
+    for i in range(points.shape[0]):
+        first, end = start[cells[i]], start[cells[i] + 1]
+        if first == end:
+            continue
         x, y, z = np.float64(points[i, 0]), np.float64(points[i, 1]), np.float64(points[i, 2])
-        key = min(max(np.int64((x - origin_x) * scale) * rows + np.int64((y - origin_y) * scale), 0), last_cell)
-        for j in range(start[key], start[key + 1]):
+        for j in range(first, end):
             b = listed[j]
             dx, dy, dz = x - centre[b, 0], y - centre[b, 1], z - centre[b, 2]
             inside = True
