@@ -12,11 +12,12 @@ CELL_M = 1.0          # grid cell of the box lists in count_points_in_boxes
 MAX_CELLS = 1 << 16   # the cell grows where the boxes spread wider than this many cells
 
 
-def box_parameters(transform: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    """Centre (3,), size (3,) = (l, w, h) and yaw about +z of a box ``transform`` (4, 4) (roll/pitch dropped)."""
-    matrix = np.asarray(transform, dtype=np.float64)[:3]
-    size = np.linalg.norm(matrix[:, :3], axis=0)
-    return matrix[:, 3].copy(), size, float(np.arctan2(matrix[1, 0], matrix[0, 0]))
+def box_parameters(transforms: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centres (..., 3), sizes (..., 3) = (l, w, h) and yaws about +z (...) of box ``transforms`` (..., 4, 4)
+    (roll/pitch dropped)."""
+    matrix = np.asarray(transforms, dtype=np.float64)[..., :3, :]
+    size = np.linalg.norm(matrix[..., :3], axis=-2)
+    return matrix[..., 3].copy(), size, np.arctan2(matrix[..., 1, 0], matrix[..., 0, 0])
 
 
 def count_points_in_boxes(points: np.ndarray, transforms: np.ndarray, cell: float = CELL_M) -> np.ndarray:

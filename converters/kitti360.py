@@ -99,10 +99,9 @@ class SequenceData:
 def sequence_arrays(objects: list) -> dict:
     """The per-object fields of :class:`SequenceData` that do not depend on the frame, computed once."""
     transforms = np.array([o.transform for o in objects], dtype=np.float64).reshape(-1, 4, 4)
-    parameters = [box_parameters(t) for t in transforms]
-    rotations = yawed_quaternions([1.0, 0.0, 0.0, 0.0], [yaw for _, _, yaw in parameters]).tolist()
-    boxes = tuple((centre.tolist(), [float(size[1]), float(size[0]), float(size[2])], rotation)
-                  for (centre, size, _), rotation in zip(parameters, rotations))
+    centres, sizes, yaws = box_parameters(transforms)
+    rotations = yawed_quaternions([1.0, 0.0, 0.0, 0.0], yaws).tolist()
+    boxes = tuple(zip(centres.tolist(), sizes[:, [1, 0, 2]].tolist(), rotations))
     timestamps = np.array([o.timestamp for o in objects], dtype=np.int64)
     order = np.argsort(timestamps, kind="stable")
     frames, first = np.unique(timestamps[order], return_index=True)
@@ -133,15 +132,13 @@ def load_sequence(root: Path, sequence: str) -> SequenceData:
             raise BadInput(f"{path}: {len(camera_stamps[channel])} timestamps, the velodyne has {len(lidar_stamps)}"
                            " (mismatched timestamp count)")
     xml = root / "data_3d_bboxes" / "train" / f"{sequence}.xml"
-    objects = []
-    for obj in read_bboxes(xml):
-        if obj.kitti_id not in LABELS:
-            continue
-        size = box_parameters(obj.transform)[1]
-        if not np.all(size > 0):
-            raise BadInput(f"{xml}: object semanticId {obj.kitti_id} instanceId {obj.instance_id} timestamp "
-                           f"{obj.timestamp}: field 'transform': non-positive box size {np.round(size, 6).tolist()}")
-        objects.append(obj)
+    objects = [obj for obj in read_bboxes(xml) if obj.kitti_id in LABELS]
+    sizes = box_parameters(np.array([o.transform for o in objects], dtype=np.float64).reshape(-1, 4, 4))[1]
+    bad = np.flatnonzero(~np.all(sizes > 0, axis=1))
+    if len(bad):
+        obj, size = objects[bad[0]], np.round(sizes[bad[0]], 6).tolist()
+        raise BadInput(f"{xml}: object semanticId {obj.kitti_id} instanceId {obj.instance_id} timestamp "
+                       f"{obj.timestamp}: field 'transform': non-positive box size {size}")
     return SequenceData(read_poses(sequence_dir(root, "data_poses", sequence) / "poses.txt"), lidar_stamps,
                         camera_stamps, tuple(objects), **sequence_arrays(objects))
 
