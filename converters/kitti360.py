@@ -172,6 +172,7 @@ def plan_scenes(root: Path, subsample: int, options: Options) -> list[ScenePlan]
     return plans
 
 
+@functools.lru_cache(maxsize=4)
 def crop_windows(root: Path, crop: tuple[int, int] | None) -> dict:
     """channel -> ``(x0, y0, w, h)`` of ``--images crop`` (:mod:`converters.image_crop`); {} without a crop."""
     if crop is None:
