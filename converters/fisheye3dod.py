@@ -257,15 +257,17 @@ def scene_tables(root: Path, plan: ScenePlan, records: list, options: Options) -
               "category": category_rows(CLASSES), "attribute": attribute_rows(ATTRIBUTES)}
     rig = records[0][1] if records else np.zeros((0, 4, 4))     # T_lidar<-camera of the first converted frame
     frames, instances = [], {}
-    for frame_id, mounted, labels, boxes, counts in records:
+    world_from_lidar = np.array([lidar_poses[int(record[0])] for record in records]).reshape(-1, 4, 4)
+    pose_rotations = matrix_quaternions(world_from_lidar[:, :3, :3])
+    for (frame_id, mounted, labels, boxes, counts), pose, pose_rotation in zip(records, world_from_lidar,
+                                                                            pose_rotations):
         moved = ~np.isclose(mounted[:, :3], rig[:, :3], atol=1e-4).all(axis=(1, 2))
         if moved.any():
             raise BadInput(f"{folder / list(CAMERAS.values())[np.argmax(moved)] / 'sensor_metadata.txt'}: frame "
                            f"{int(frame_id)}: the camera moved relative to the LiDAR (more than 0.1 mm / 1e-4 rad)")
         sample_token = token("sample", DATASET, plan.source, frame_id)
-        world_from_lidar = lidar_poses[int(frame_id)]
-        centres = boxes[:, :3] @ world_from_lidar[:3, :3].T + world_from_lidar[:3, 3]
-        rotations = yawed_quaternions(matrix_quaternions(world_from_lidar[None, :3, :3])[0], boxes[:, 6])
+        centres = boxes[:, :3] @ pose[:3, :3].T + pose[:3, 3]
+        rotations = yawed_quaternions(pose_rotation, boxes[:, 6])
         for (actor, name), box, centre, rotation, count in zip(labels, boxes.tolist(), centres.tolist(),
                                                                rotations.tolist(), counts):
             instances.setdefault(actor, []).append((name, {
