@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 
 import cv2
 import numpy as np
@@ -123,3 +124,16 @@ def test_rerun_is_byte_identical(dur360bev_replica, dur360bev_store, tmp_path):
     assert convertkit(["dur360bev", str(dur360bev_replica), str(tmp_path / "again"), "--quiet", "--workers", "2"]) == 0
     for path in sorted(p for p in dur360bev_store.rglob("*") if p.is_file()):
         assert (tmp_path / "again" / path.relative_to(dur360bev_store)).read_bytes() == path.read_bytes()
+
+
+def test_hemispheres_of_another_size_within_a_scene_stop(dur360bev_replica, tmp_path, capsys):
+    root = tmp_path / "source"
+    shutil.copytree(dur360bev_replica, root)
+    frames = sorted((root / "image" / "data").glob("*.png"))
+    half = cv2.imread(str(frames[1]), cv2.IMREAD_COLOR)
+    cv2.imwrite(str(frames[1]), cv2.resize(half, (half.shape[1] // 2, half.shape[0] // 2)))
+    assert convertkit(["dur360bev", str(root), str(tmp_path / "store"), "--quiet", "--workers", "2"]) == 2
+    message = capsys.readouterr().err.strip()
+    assert len(message.splitlines()) == 1 and "the scene's first frame has" in message
+    assert str(root / "image" / "data") in message
+    assert not (tmp_path / "store" / VERSION).exists()
