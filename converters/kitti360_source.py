@@ -103,27 +103,38 @@ def _matrix(element, path: Path, where: str) -> np.ndarray:
 
 
 def read_bboxes(path: Path) -> list[XmlObject]:
-    """Every ``<objectN>`` with a ``transform`` (others are skipped, as ``Annotation3D`` does)."""
+    """Every ``<objectN>`` with a ``transform`` (others are skipped, as ``Annotation3D`` does), parsed one object at
+    a time so that memory stays that of the objects, not of the whole document tree."""
+    objects, depth = [], 0
     try:
-        root = ElementTree.fromstring(read_text(path))
+        for event, element in ElementTree.iterparse(path, events=("start", "end")):
+            depth += 1 if event == "start" else -1
+            if event == "end" and depth == 1:
+                objects.extend(_object(element, path))
+                element.clear()
     except ElementTree.ParseError as error:
         raise BadInput(f"{path}: corrupt XML ({error})") from None
-    objects = []
-    for element in root:
-        transform = element.find("transform")
-        if transform is None:
-            continue
-        where = element.tag
-        try:
-            kitti_id, instance_id, timestamp = (int(element.findtext(k)) for k in
-                                                ("semanticId", "instanceId", "timestamp"))
-        except (TypeError, ValueError):
-            raise BadInput(f"{path}: {where}: semanticId, instanceId and timestamp must be integers") from None
-        matrix = _matrix(transform, path, f"{where}.transform")
-        if matrix.shape != (4, 4):
-            raise BadInput(f"{path}: {where}.transform: expected 4x4, got {matrix.shape[0]}x{matrix.shape[1]}")
-        objects.append(XmlObject(kitti_id, instance_id, timestamp, matrix))
+    except FileNotFoundError:
+        raise BadInput(f"{path}: missing") from None
+    except OSError as error:
+        raise BadInput(f"{path}: unreadable ({error})") from None
     return objects
+
+
+def _object(element, path: Path) -> list[XmlObject]:
+    """The :class:`XmlObject` of an ``<objectN>`` element, none without a ``transform``."""
+    transform = element.find("transform")
+    if transform is None:
+        return []
+    where = element.tag
+    try:
+        kitti_id, instance_id, timestamp = (int(element.findtext(k)) for k in ("semanticId", "instanceId", "timestamp"))
+    except (TypeError, ValueError):
+        raise BadInput(f"{path}: {where}: semanticId, instanceId and timestamp must be integers") from None
+    matrix = _matrix(transform, path, f"{where}.transform")
+    if matrix.shape != (4, 4):
+        raise BadInput(f"{path}: {where}.transform: expected 4x4, got {matrix.shape[0]}x{matrix.shape[1]}")
+    return [XmlObject(kitti_id, instance_id, timestamp, matrix)]
 
 
 def read_scan(path: Path) -> np.ndarray:
