@@ -56,6 +56,9 @@ ATTRIBUTES = ("dynamic.static", "dynamic.dynamic", "category.stuff", "category.i
 VISIBILITY_TOKEN = "4"   # KITTI-360 has no visibility annotation; FishBEVOD's constant [inferred]
 SPLIT_NAMES = {"train": "kitti360_train", "val": "kitti360_val"}
 LIDAR = "LIDAR_TOP"
+# Sequences kept loaded: every sequence of a plan (KITTI-360 has 11), so the worker processes, forked after planning,
+# inherit them instead of parsing each XML again.
+SEQUENCES_KEPT = 16
 # channel -> KITTI-360 camera: image_02 looks left, image_03 right (datasets.md §2.3).
 FISHEYES = {"CAM_LEFT": "image_02", "CAM_RIGHT": "image_03"}
 
@@ -116,7 +119,7 @@ def sequence_dir(root: Path, kind: str, sequence: str) -> Path:
     return root / kind / sequence
 
 
-@functools.lru_cache(maxsize=2)
+@functools.lru_cache(maxsize=SEQUENCES_KEPT)
 def load_sequence(root: Path, sequence: str) -> SequenceData:
     velo = sequence_dir(root, "data_3d_raw", sequence) / "velodyne_points"
     lidar_stamps = read_timestamps(velo / "timestamps.txt")
