@@ -11,8 +11,8 @@ workers a scene's frames are converted in runs of up to ``RUN_FRAMES`` on any wo
 finishes it, so the work spreads evenly whatever the number and length of the scenes; the tables do not depend on
 how the frames were split. The scene's fragment (:mod:`converters.nuscenes_store`) commits it, so ``--resume``
 skips it; the run that finds every fragment present merges them into the store and writes
-``conversion_report.json``. Every run records its plan (dataset, version, all scene names, options) in
-``OUT/.plan.json``, so shards converted into separate folders can be joined by :mod:`converters.merge_cli`.
+``conversion_report.json``. Every run records its plan (store format, dataset, version, all scene names, options)
+in ``OUT/.plan.json``, so shards converted into separate folders can be joined by :mod:`converters.merge_cli`.
 """
 from __future__ import annotations
 
@@ -35,6 +35,7 @@ from converters.work import BadInput, FrameBatch, ScenePlan, read_json
 REPORT = "conversion_report.json"
 RUN_FRAMES = 16         # most frames per unit of work (fewer in small runs); the store does not depend on it
 PLAN = ".plan.json"
+STORE_FORMAT = 2        # of the fragments and tables this version writes (2: compact canonical JSON)
 
 
 @dataclass(frozen=True)
@@ -173,7 +174,8 @@ def convert(module, source: Path, out: Path, run: RunOptions, options) -> dict |
     plans = sorted(module.plan_scenes(source, run.subsample, options), key=lambda p: p.name)
     if not plans:
         raise UserError(f"{source}: nothing to convert (no frames in the dataset's split lists)")
-    record_plan(out, {"dataset": module.DATASET, "version": run.version, "scenes": [p.name for p in plans],
+    record_plan(out, {"format": STORE_FORMAT, "dataset": module.DATASET, "version": run.version,
+                      "scenes": [p.name for p in plans],
                       "options": {"subsample": run.subsample, "images": options.images,
                                   "crop": list(options.crop) if options.crop else None}})
     index, count = run.shard
@@ -208,10 +210,15 @@ def record_plan(out: Path, plan: dict) -> None:
 
 
 def read_plan(out: Path) -> dict:
+    """The plan in ``OUT/.plan.json``; one of another store format (an earlier program version, whose fragments
+    would not merge into identical bytes) is refused."""
     path = out / PLAN
     plan = read_json(path, "plan", "missing; not a convertkit output folder")
-    if not isinstance(plan, dict) or set(plan) != {"dataset", "version", "scenes", "options"}:
+    if not isinstance(plan, dict) or set(plan) - {"format"} != {"dataset", "version", "scenes", "options"}:
         raise UserError(f"{path}: field 'dataset', 'version', 'scenes' or 'options' missing")
+    if plan.get("format", 1) != STORE_FORMAT:
+        raise UserError(f"{path}: begun by another convertkit version (store format {plan.get('format', 1)}, this "
+                        f"one writes {STORE_FORMAT}); convert into a new output folder")
     return plan
 
 

@@ -106,3 +106,16 @@ def test_killed_run_resumes_to_the_same_store(kitti360_replica, kitti360_store, 
     assert not (out / VERSION).exists()
     assert convert(kitti360_replica, out, "--resume") == 0
     assert snapshot(out, False) == snapshot(kitti360_store, False)
+
+
+def test_a_folder_begun_by_an_earlier_version_is_refused(kitti360_replica, kitti360_store, tmp_path, capsys):
+    out = tmp_path / "old"
+    shutil.copytree(kitti360_store, out, symlinks=True)
+    shutil.rmtree(out / VERSION)
+    plan = json.loads((out / ".plan.json").read_text())
+    assert plan.pop("format") == 2
+    (out / ".plan.json").write_text(json.dumps(plan))
+    assert convert(kitti360_replica, out, "--resume") == 2
+    message = capsys.readouterr().err.strip()
+    assert len(message.splitlines()) == 1 and "store format 1" in message and str(out / ".plan.json") in message
+    assert not (out / VERSION).exists()
