@@ -1,7 +1,9 @@
 """The units of conversion work shared by the dataset converters: a planned scene, the options, a batch of frames."""
 from __future__ import annotations
 
+import collections
 import json
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -10,6 +12,7 @@ import numpy as np
 from calibkit.cli_support import UserError
 
 IMAGE_MODES = ("link", "copy", "crop")
+READ_AHEAD = 2         # frames read ahead of the one being converted
 
 
 class BadInput(UserError):
@@ -41,16 +44,24 @@ class FrameBatch:
 
     def readable(self, plan: ScenePlan, frames, read, skip_bad: bool):
         """``(frame, read(frame))`` for each of ``frames`` whose inputs read without BadInput; with ``skip_bad`` the
-        others are listed in ``skipped``, without it the first BadInput stops."""
-        for frame in frames:
-            try:
-                inputs = read(frame)
-            except BadInput as error:
-                if not skip_bad:
-                    raise
-                self.skipped.append({"scene": plan.name, "frame": frame, "error": str(error)})
-                continue
-            yield frame, inputs
+        others are listed in ``skipped``, without it the first BadInput stops. The next frames are read ahead on a
+        thread (file reads and image decoding release the GIL), so reading overlaps the caller's work."""
+        with ThreadPoolExecutor(1, thread_name_prefix="frame-reader") as reader:
+            ahead = collections.deque(reader.submit(read, frame) for frame in frames[:READ_AHEAD])
+            for index, frame in enumerate(frames):
+                future = ahead.popleft()
+                if index + READ_AHEAD < len(frames):
+                    ahead.append(reader.submit(read, frames[index + READ_AHEAD]))
+                try:
+                    inputs = future.result()
+                except BadInput as error:
+                    if not skip_bad:
+                        for pending in ahead:
+                            pending.cancel()
+                        raise
+                    self.skipped.append({"scene": plan.name, "frame": frame, "error": str(error)})
+                    continue
+                yield frame, inputs
 
 
 def read_text(path: Path) -> str:
