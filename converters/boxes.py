@@ -24,7 +24,7 @@ def count_points_in_boxes(points: np.ndarray, transforms: np.ndarray, cell: floa
     """Number of ``points`` (N, 3) inside each box ``transforms`` (B, 4, 4) of the same frame -> (B,) int64.
 
     A point is inside when its unit-cube coordinates are all within ±0.5 (boundary included). Each point is tested
-    only against the boxes listed in its cell of :func:`box_grid`, in one compiled pass over the points.
+    only against the boxes listed in its cell of :func:`box_grid`, in a compiled loop over the points.
     """
     points = np.asarray(points)
     transforms = np.asarray(transforms, dtype=np.float64).reshape(-1, 4, 4)
