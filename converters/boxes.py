@@ -58,14 +58,29 @@ def box_grid(low: np.ndarray, high: np.ndarray, cell: float):
     scale = 1.0 / cell
     rows = int(extent[1] * scale) + 1
     first, last = ((low - origin) * scale).astype(np.int64), ((high - origin) * scale).astype(np.int64)
-    height = last[:, 1] - first[:, 1] + 1
-    per_box = (last[:, 0] - first[:, 0] + 1) * height
-    box = np.repeat(np.arange(len(low)), per_box)
-    step = np.arange(len(box)) - np.repeat(np.cumsum(per_box) - per_box, per_box)
-    cells = (first[box, 0] + step // height[box]) * rows + first[box, 1] + step % height[box]
-    count = np.bincount(cells, minlength=(int(extent[0] * scale) + 1) * rows)
-    start = np.concatenate([[0], np.cumsum(count)])
-    return origin, scale, rows, start, box[np.argsort(cells, kind="stable")]
+    start, listed = _list_boxes(first, last, rows, (int(extent[0] * scale) + 1) * rows)
+    return origin, scale, rows, start, listed
+
+
+@numba.njit(cache=True, nogil=True)
+def _list_boxes(first, last, rows, cells):
+    """``start`` (cells + 1,) and ``listed`` (L,) of :func:`box_grid` from each box's first and last cell column
+    and row (B, 2); a cell lists its boxes in box order."""
+    start = np.zeros(cells + 1, dtype=np.int64)
+    for b in range(first.shape[0]):
+        for column in range(first[b, 0], last[b, 0] + 1):
+            for row in range(first[b, 1], last[b, 1] + 1):
+                start[column * rows + row + 1] += 1
+    for k in range(cells):
+        start[k + 1] += start[k]
+    cursor = start[:-1].copy()
+    listed = np.empty(start[cells], dtype=np.int64)
+    for b in range(first.shape[0]):
+        for column in range(first[b, 0], last[b, 0] + 1):
+            for row in range(first[b, 1], last[b, 1] + 1):
+                listed[cursor[column * rows + row]] = b
+                cursor[column * rows + row] += 1
+    return start, listed
 
 
 @numba.njit(cache=True, nogil=True)
