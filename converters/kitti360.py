@@ -99,10 +99,16 @@ class SequenceData:
     dynamic: dict               # frame -> (D,) indices of the dynamic objects annotated at that frame
 
 
-def sequence_arrays(objects: list) -> dict:
-    """The per-object fields of :class:`SequenceData` that do not depend on the frame, computed once."""
+def sequence_arrays(objects: list, xml: Path) -> dict:
+    """The per-object fields of :class:`SequenceData` that do not depend on the frame, computed once; a box of
+    non-positive size is BadInput naming the object in ``xml``."""
     transforms = np.array([o.transform for o in objects], dtype=np.float64).reshape(-1, 4, 4)
     centres, sizes, yaws = box_parameters(transforms)
+    bad = np.flatnonzero(~np.all(sizes > 0, axis=1))
+    if len(bad):
+        obj, size = objects[bad[0]], np.round(sizes[bad[0]], 6).tolist()
+        raise BadInput(f"{xml}: object semanticId {obj.kitti_id} instanceId {obj.instance_id} timestamp "
+                       f"{obj.timestamp}: field 'transform': non-positive box size {size}")
     rotations = yawed_quaternions([1.0, 0.0, 0.0, 0.0], yaws).tolist()
     boxes = tuple(zip(centres.tolist(), sizes[:, [1, 0, 2]].tolist(), rotations))
     timestamps = np.array([o.timestamp for o in objects], dtype=np.int64)
@@ -136,14 +142,9 @@ def load_sequence(root: Path, sequence: str) -> SequenceData:
                            " (mismatched timestamp count)")
     xml = root / "data_3d_bboxes" / "train" / f"{sequence}.xml"
     objects = [obj for obj in read_bboxes(xml) if obj.kitti_id in LABELS]
-    sizes = box_parameters(np.array([o.transform for o in objects], dtype=np.float64).reshape(-1, 4, 4))[1]
-    bad = np.flatnonzero(~np.all(sizes > 0, axis=1))
-    if len(bad):
-        obj, size = objects[bad[0]], np.round(sizes[bad[0]], 6).tolist()
-        raise BadInput(f"{xml}: object semanticId {obj.kitti_id} instanceId {obj.instance_id} timestamp "
-                       f"{obj.timestamp}: field 'transform': non-positive box size {size}")
+    arrays = sequence_arrays(objects, xml)
     return SequenceData(read_poses(sequence_dir(root, "data_poses", sequence) / "poses.txt"), lidar_stamps,
-                        camera_stamps, tuple(objects), **sequence_arrays(objects))
+                        camera_stamps, tuple(objects), **arrays)
 
 
 def plan_scenes(root: Path, subsample: int, options: Options) -> list[ScenePlan]:

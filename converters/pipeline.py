@@ -128,9 +128,10 @@ def _run_parallel(jobs: list, workers: int, size: int, bar) -> None:
     """Runs of ``size`` frames of the scenes in plan order on ``workers`` processes, at most two per worker queued
     so that a finished scene's tables go to the next free worker (its fragment is committed early, for
     ``--resume``)."""
-    runs = iter([(index, number, frames) for index, (*_, plan, _) in enumerate(jobs)
-                 for number, frames in enumerate(frame_runs(plan, size))])
-    batches = [[None] * len(frame_runs(job[3], size)) for job in jobs]
+    scene_runs = [frame_runs(plan, size) for *_, plan, _ in jobs]
+    runs = iter([(index, number, frames) for index, frames_of_scene in enumerate(scene_runs)
+                 for number, frames in enumerate(frames_of_scene)])
+    batches = [[None] * len(frames_of_scene) for frames_of_scene in scene_runs]
     warm_up_counting()                      # compiled or loaded once here; the forked workers inherit it
     pool = ProcessPoolExecutor(workers)
     try:
