@@ -101,7 +101,7 @@ def clear_converter_caches() -> None:
     conversion reads and parses its source as a fresh ``convertkit`` process does."""
     for module in (converters.kitti360, converters.fisheye3dod, converters.dur360bev, converters.sensor_files):
         for value in vars(module).values():
-            if callable(getattr(value, "cache_clear", None)):
+            if not isinstance(value, type) and callable(getattr(value, "cache_clear", None)):
                 value.cache_clear()
 
 

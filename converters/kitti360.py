@@ -18,6 +18,7 @@ Images are linked, copied or, with ``--images crop WxH``, cut to the band around
 from __future__ import annotations
 
 import functools
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,7 +29,8 @@ from calibkit.io.kitti360_calib import read_transforms
 from converters.background import BackgroundWriter
 from converters.boxes import box_parameters, count_points_in_boxes
 from converters.image_crop import crop_window, cropped_record, read_window
-from converters.kitti360_source import BadInput, read_bboxes, read_poses, read_scan, read_timestamps, read_windows
+from converters.kitti360_source import (BadInput, XmlBoxes, read_bboxes, read_poses, read_scan, read_timestamps,
+                                        read_windows)
 from converters.nuscenes_store import (attribute_rows, category_rows, chained_frame_tables, link_chain, log_and_map,
                                        pose_record, pose_records, token)
 from converters.rotations import yawed_quaternions
@@ -56,8 +58,8 @@ ATTRIBUTES = ("dynamic.static", "dynamic.dynamic", "category.stuff", "category.i
 VISIBILITY_TOKEN = "4"   # KITTI-360 has no visibility annotation; FishBEVOD's constant [inferred]
 SPLIT_NAMES = {"train": "kitti360_train", "val": "kitti360_val"}
 LIDAR = "LIDAR_TOP"
-# Sequences kept loaded: every sequence of a plan (KITTI-360 has 11), so the worker processes, forked after planning,
-# inherit them instead of parsing each XML again.
+# Sequences kept loaded: every sequence of a plan (KITTI-360 has 11), so the worker processes, forked after planning
+# and prepare, inherit them instead of parsing each XML again.
 SEQUENCES_KEPT = 16
 # channel -> KITTI-360 camera: image_02 looks left, image_03 right (datasets.md §2.3).
 FISHEYES = {"CAM_LEFT": "image_02", "CAM_RIGHT": "image_03"}
@@ -86,39 +88,40 @@ def load_calibration(root: Path) -> Calibration:
 
 
 @dataclass(frozen=True)
-class SequenceData:
+class SequenceFrames:
     poses: dict                 # frame -> T_world<-pose
     lidar_stamps: list          # µs per frame (None = dropped)
     camera_stamps: dict         # channel -> list
-    objects: tuple              # XmlObject, class known
-    boxes: tuple                # per object: (translation, size [w, l, h], rotation) of its annotation rows
-    timestamps: np.ndarray      # (K,) per object: frame, -1 = static
-    transforms: np.ndarray      # (K, 4, 4) per object: world <- unit cube
-    min_points: np.ndarray      # (K,) per object: a static box needs more scan points than this
+
+
+@dataclass(frozen=True)
+class SequenceBoxes:
+    objects: XmlBoxes           # the K objects of a known class, in file order
+    translation: np.ndarray     # (K, 3) box centres (world)
+    size: np.ndarray            # (K, 3) [w, l, h]
+    rotation: np.ndarray        # (K, 4) [w, x, y, z], the yaw about +z
+    min_points: np.ndarray      # (K,) a static box needs more scan points than this
     static: np.ndarray          # (S,) indices of the static objects
     dynamic: dict               # frame -> (D,) indices of the dynamic objects annotated at that frame
 
 
-def sequence_arrays(objects: list, xml: Path) -> dict:
-    """The per-object fields of :class:`SequenceData` that do not depend on the frame, computed once; a box of
-    non-positive size is BadInput naming the object in ``xml``."""
-    transforms = np.array([o.transform for o in objects], dtype=np.float64).reshape(-1, 4, 4)
-    centres, sizes, yaws = box_parameters(transforms)
+def sequence_boxes_from(objects: XmlBoxes, xml: Path) -> SequenceBoxes:
+    """The boxes of a sequence's known-class ``objects`` with what does not depend on the frame computed once; a box
+    of non-positive size is BadInput naming the object in ``xml``."""
+    centres, sizes, yaws = box_parameters(objects.transform)
     bad = np.flatnonzero(~np.all(sizes > 0, axis=1))
     if len(bad):
-        obj, size = objects[bad[0]], np.round(sizes[bad[0]], 6).tolist()
-        raise BadInput(f"{xml}: object semanticId {obj.kitti_id} instanceId {obj.instance_id} timestamp "
-                       f"{obj.timestamp}: field 'transform': non-positive box size {size}")
-    rotations = yawed_quaternions([1.0, 0.0, 0.0, 0.0], yaws).tolist()
-    boxes = tuple(zip(centres.tolist(), sizes[:, [1, 0, 2]].tolist(), rotations))
-    timestamps = np.array([o.timestamp for o in objects], dtype=np.int64)
-    order = np.argsort(timestamps, kind="stable")
-    frames, first = np.unique(timestamps[order], return_index=True)
+        index, size = bad[0], np.round(sizes[bad[0]], 6).tolist()
+        raise BadInput(f"{xml}: object semanticId {objects.kitti_id[index]} instanceId {objects.instance_id[index]} "
+                       f"timestamp {objects.timestamp[index]}: field 'transform': non-positive box size {size}")
+    order = np.argsort(objects.timestamp, kind="stable")
+    frames, first = np.unique(objects.timestamp[order], return_index=True)
     groups = dict(zip(frames.tolist(), np.split(order, first[1:])))
-    return {"boxes": boxes, "timestamps": timestamps, "transforms": transforms,
-            "static": groups.pop(-1, np.zeros(0, dtype=np.int64)), "dynamic": groups,
-            "min_points": np.array([STATIC_MIN_POINTS.get(LABELS[o.kitti_id][0], STATIC_MIN_POINTS_DEFAULT)
-                                    for o in objects], dtype=np.int64)}
+    min_points = {kitti_id: STATIC_MIN_POINTS.get(label, STATIC_MIN_POINTS_DEFAULT)
+                  for kitti_id, (label, _) in LABELS.items()}
+    return SequenceBoxes(objects, centres, sizes[:, [1, 0, 2]], yawed_quaternions([1.0, 0.0, 0.0, 0.0], yaws),
+                         np.array([min_points[k] for k in objects.kitti_id.tolist()], dtype=np.int64),
+                         groups.pop(-1, np.zeros(0, dtype=np.int64)), groups)
 
 
 def sequence_dir(root: Path, kind: str, sequence: str) -> Path:
@@ -126,7 +129,8 @@ def sequence_dir(root: Path, kind: str, sequence: str) -> Path:
 
 
 @functools.lru_cache(maxsize=SEQUENCES_KEPT)
-def load_sequence(root: Path, sequence: str) -> SequenceData:
+def load_sequence(root: Path, sequence: str) -> SequenceFrames:
+    """Poses and timestamps of a sequence (what planning needs)."""
     velo = sequence_dir(root, "data_3d_raw", sequence) / "velodyne_points"
     lidar_stamps = read_timestamps(velo / "timestamps.txt")
     scans = sorted(p.name for p in (velo / "data").glob("*.bin")) if (velo / "data").is_dir() else []
@@ -140,17 +144,66 @@ def load_sequence(root: Path, sequence: str) -> SequenceData:
         if len(camera_stamps[channel]) != len(lidar_stamps):
             raise BadInput(f"{path}: {len(camera_stamps[channel])} timestamps, the velodyne has {len(lidar_stamps)}"
                            " (mismatched timestamp count)")
+    return SequenceFrames(read_poses(sequence_dir(root, "data_poses", sequence) / "poses.txt"), lidar_stamps,
+                          camera_stamps)
+
+
+def read_sequence_boxes(root: Path, sequence: str) -> SequenceBoxes | str:
+    """The boxes of ``data_3d_bboxes/train/<sequence>.xml``, or the BadInput message of the file."""
     xml = root / "data_3d_bboxes" / "train" / f"{sequence}.xml"
-    objects = [obj for obj in read_bboxes(xml) if obj.kitti_id in LABELS]
-    arrays = sequence_arrays(objects, xml)
-    return SequenceData(read_poses(sequence_dir(root, "data_poses", sequence) / "poses.txt"), lidar_stamps,
-                        camera_stamps, tuple(objects), **arrays)
+    try:
+        objects = read_bboxes(xml)
+        return sequence_boxes_from(objects.subset(np.isin(objects.kitti_id, list(LABELS))), xml)
+    except BadInput as error:
+        return str(error)
+
+
+class KeptBoxes(dict):
+    """(root, sequence) -> what :func:`read_sequence_boxes` gave, for the last ``SEQUENCES_KEPT`` sequences."""
+
+    def keep(self, key: tuple, boxes: SequenceBoxes | str) -> SequenceBoxes | str:
+        self[key] = boxes
+        while len(self) > SEQUENCES_KEPT:
+            del self[next(iter(self))]
+        return boxes
+
+    cache_clear = dict.clear
+
+
+KEPT_BOXES = KeptBoxes()
+
+
+def sequence_boxes(root: Path, sequence: str) -> SequenceBoxes:
+    """The boxes of a sequence, read once; BadInput naming the XML when it is bad."""
+    boxes = KEPT_BOXES.get((root, sequence))
+    if boxes is None:
+        boxes = KEPT_BOXES.keep((root, sequence), read_sequence_boxes(root, sequence))
+    if isinstance(boxes, str):
+        raise BadInput(boxes)
+    return boxes
+
+
+def prepare(root: Path, plans: list[ScenePlan], options: Options, workers: int) -> None:
+    """Read the boxes of the sequences that ``plans`` convert before their frames: in up to ``workers`` processes
+    at once, so that a dataset's sequences are parsed in parallel and the forked conversion workers inherit them.
+    A bad XML stops here, or with ``--skip-bad`` gives its scenes that error when they are converted."""
+    sequences = sorted({plan.source for plan in plans if not plan.error} - {s for r, s in KEPT_BOXES if r == root})
+    if workers > 1 and len(sequences) > 1:
+        with ProcessPoolExecutor(min(workers, len(sequences))) as pool:
+            for sequence, boxes in zip(sequences, pool.map(read_sequence_boxes, [root] * len(sequences), sequences)):
+                KEPT_BOXES.keep((root, sequence), boxes)
+    for sequence in sequences:
+        try:
+            sequence_boxes(root, sequence)
+        except BadInput:
+            if not options.skip_bad:
+                raise
 
 
 def plan_scenes(root: Path, subsample: int, options: Options) -> list[ScenePlan]:
     """Scenes (one per clipped annotation window) with their frames; training scenes keep every ``subsample``-th
-    frame starting with the first (C7), validation scenes all. A sequence with bad poses, timestamps or boxes stops
-    the planning, or with ``--skip-bad`` gives its scenes that error."""
+    frame starting with the first (C7), validation scenes all. A sequence with bad poses or timestamps stops the
+    planning, or with ``--skip-bad`` gives its scenes that error (bad boxes: :func:`prepare`)."""
     load_calibration(root)                  # dataset-level: bad calibration stops even with skip_bad
     windows = sorted(read_windows(root), key=lambda w: (w.sequence, w.start, w.end))
     plans, last_end = [], {}
@@ -215,20 +268,21 @@ def lidar_filename(sequence: str, frame: int) -> str:
     return f"samples/{LIDAR}/{sequence}__{LIDAR}__{frame:010d}.pcd.bin"
 
 
-def frame_boxes(data: SequenceData, frame: int, scan: np.ndarray, world_from_velo: np.ndarray):
+def frame_boxes(data: SequenceBoxes, frame: int, scan: np.ndarray, world_from_velo: np.ndarray):
     """(object index, num_lidar_pts) of the boxes assigned to ``frame``, in the order of ``data.objects``."""
-    static = data.static[np.linalg.norm(data.transforms[data.static, :3, 3] - world_from_velo[:3, 3], axis=1)
+    transforms = data.objects.transform
+    static = data.static[np.linalg.norm(transforms[data.static, :3, 3] - world_from_velo[:3, 3], axis=1)
                          <= STATIC_RANGE_M]
     dynamic = data.dynamic.get(frame, static[:0])
     selected = np.concatenate([dynamic, static])
     selected.sort()
-    static = data.timestamps[selected] == -1
-    counts = count_points_in_boxes(scan[:, :3], np.linalg.inv(world_from_velo) @ data.transforms[selected])
+    static = data.objects.timestamp[selected] == -1
+    counts = count_points_in_boxes(scan[:, :3], np.linalg.inv(world_from_velo) @ transforms[selected])
     keep = ~static | (counts > data.min_points[selected])
     return zip(selected[keep].tolist(), counts[keep].tolist())
 
 
-def frame_inputs(folders: dict, data: SequenceData, frame: int, cameras: dict, windows: dict):
+def frame_inputs(folders: dict, data: SequenceFrames, frame: int, cameras: dict, windows: dict):
     """The scan ``(N, 4)``, the images (channel -> path) and their ``--images crop`` windows (channel -> pixels,
     empty without a crop) of a posed frame; BadInput naming the file when one is missing or bad."""
     scan = read_scan(folders[LIDAR] / f"{frame:010d}.bin")
@@ -254,7 +308,7 @@ def scene_folders(root: Path, sequence: str) -> dict:
 def convert_frames(root: Path, out: Path, plan: ScenePlan, frames: tuple, options: Options) -> FrameBatch:
     """Write the sensor files of ``frames`` (a run of ``plan.frames``) under ``out``; records = ``(frame,
     [(object index, num_lidar_pts), ...])`` of the converted frames."""
-    data = load_sequence(root, plan.source)
+    data, boxes = load_sequence(root, plan.source), sequence_boxes(root, plan.source)
     calibration = load_calibration(root)
     windows = crop_windows(root, options.crop if options.images == "crop" else None)
     folders = scene_folders(root, plan.source)
@@ -267,13 +321,13 @@ def convert_frames(root: Path, out: Path, plan: ScenePlan, frames: tuple, option
                 background.submit(store_image, out / camera_filename(plan.source, channel, frame), options.images,
                                   source, crops.get(channel))
             background.submit(write_lidar, scan, out / lidar_filename(plan.source, frame))
-            batch.records.append((frame, list(frame_boxes(data, frame, scan, data.poses[frame] @ pose_from_velo))))
+            batch.records.append((frame, list(frame_boxes(boxes, frame, scan, data.poses[frame] @ pose_from_velo))))
     return batch
 
 
 def scene_tables(root: Path, plan: ScenePlan, records: list, options: Options) -> dict:
     """The scene's table rows (the fragment) from the records of its converted frames, in frame order."""
-    data = load_sequence(root, plan.source)
+    data, boxes_data = load_sequence(root, plan.source), sequence_boxes(root, plan.source)
     calibration = load_calibration(root)
     windows = crop_windows(root, options.crop if options.images == "crop" else None)
     tables = shared_tables(root, windows)
@@ -281,15 +335,15 @@ def scene_tables(root: Path, plan: ScenePlan, records: list, options: Options) -
     tables.update(log=[log], map=[map_record])
     sizes = {ch: windows[ch][2:] if windows else calibration.cameras[ch].size for ch in FISHEYES}
     frames, instances = [], {}
+    kitti_ids, instance_ids = boxes_data.objects.kitti_id.tolist(), boxes_data.objects.instance_id.tolist()
     for frame, boxes in records:
         sample_token = token("sample", DATASET, plan.source, frame)
         for index, count in boxes:
-            obj = data.objects[index]
-            instances.setdefault((obj.kitti_id, obj.instance_id), []).append((sample_token, index, count))
+            instances.setdefault((kitti_ids[index], instance_ids[index]), []).append((sample_token, index, count))
         frames.append(frame)
     scene_token = token("scene", DATASET, plan.name)
     tables.update(frame_tables(plan.source, scene_token, frames, data, sizes))
-    tables.update(annotation_tables(plan.name, instances, data))
+    tables.update(annotation_tables(plan.name, instances, boxes_data))
     if frames:
         tables["scene"] = [{
             "token": scene_token, "name": plan.name, "log_token": log["token"], "nbr_samples": len(frames),
@@ -302,7 +356,7 @@ def camera_filename(sequence: str, channel: str, frame: int) -> str:
     return f"samples/{channel}/{sequence}__{channel}__{frame:010d}.png"
 
 
-def frame_tables(sequence: str, scene_token: str, frames: list[int], data: SequenceData, sizes: dict) -> dict:
+def frame_tables(sequence: str, scene_token: str, frames: list[int], data: SequenceFrames, sizes: dict) -> dict:
     """sample, sample_data and ego_pose rows of the converted ``frames`` (one pose per frame, each sensor reading
     with its own timestamp)."""
     poses = pose_records(np.array([data.poses[f] @ FLU_FROM_FRD for f in frames]).reshape(-1, 4, 4))
@@ -326,20 +380,23 @@ def frame_tables(sequence: str, scene_token: str, frames: list[int], data: Seque
     return chained_frame_tables(samples, chains, ego_poses)
 
 
-def annotation_tables(scene_name: str, instances: dict, data: SequenceData) -> dict:
+def annotation_tables(scene_name: str, instances: dict, data: SequenceBoxes) -> dict:
     """instance and sample_annotation rows: one instance per (kittiId, instanceId) of the scene, its boxes
     (sample token, object index, num_lidar_pts) in frame order, chained."""
     attributes = [token("attribute", name) for name in ATTRIBUTES[:2]]
+    dynamic = (data.objects.timestamp >= 0).tolist()
     instance_rows, annotations = [], []
     for (kitti_id, instance_id), boxes in sorted(instances.items()):
         instance_token = token("instance", DATASET, scene_name, kitti_id, instance_id)
+        indices = [index for _, index, _ in boxes]
         rows = []
-        for sample_token, index, count in boxes:
-            translation, size, rotation = data.boxes[index]
+        for (sample_token, index, count), translation, size, rotation in zip(
+                boxes, data.translation[indices].tolist(), data.size[indices].tolist(),
+                data.rotation[indices].tolist()):
             rows.append({"token": token("sample_annotation", DATASET, scene_name, kitti_id, instance_id,
                                         sample_token),
                          "sample_token": sample_token, "instance_token": instance_token,
-                         "attribute_tokens": [attributes[int(data.objects[index].timestamp >= 0)]],
+                         "attribute_tokens": [attributes[dynamic[index]]],
                          "visibility_token": VISIBILITY_TOKEN, "translation": translation, "size": size,
                          "rotation": rotation, "num_lidar_pts": count, "num_radar_pts": 0})
         link_chain(rows)

@@ -31,11 +31,19 @@ class Window:
 
 
 @dataclass(frozen=True)
-class XmlObject:
-    kitti_id: int           # semanticId (= kittiId, datasets.md §2.12)
-    instance_id: int
-    timestamp: int          # frame, -1 for static objects
-    transform: np.ndarray   # (4, 4) world <- unit cube
+class XmlBoxes:
+    """The objects of a bbox XML that have a ``transform``, in file order (K of them)."""
+    kitti_id: np.ndarray      # (K,) int64 semanticId (= kittiId, datasets.md §2.12)
+    instance_id: np.ndarray   # (K,) int64
+    timestamp: np.ndarray     # (K,) int64 frame, -1 for static objects
+    transform: np.ndarray     # (K, 4, 4) float64 world <- unit cube
+
+    def __len__(self) -> int:
+        return len(self.kitti_id)
+
+    def subset(self, keep: np.ndarray) -> XmlBoxes:
+        """The objects selected by ``keep`` (a (K,) mask or indices), in file order."""
+        return XmlBoxes(self.kitti_id[keep], self.instance_id[keep], self.timestamp[keep], self.transform[keep])
 
 
 def read_timestamps(path: Path) -> list[int | None]:
@@ -91,50 +99,75 @@ def read_windows(root: Path) -> list[Window]:
     return windows
 
 
-def _matrix(element, path: Path, where: str) -> np.ndarray:
+def read_bboxes(path: Path) -> XmlBoxes:
+    """Every child of the root with a ``transform`` (others are skipped, as ``Annotation3D`` does). Only end events
+    are read and each object is cleared once taken, so memory stays that of the fields kept, not of the document
+    tree; the numbers are converted all at once."""
+    objects = _ObjectTexts(path)
     try:
-        rows, cols = int(element.findtext("rows")), int(element.findtext("cols"))
-        values = np.array([float(v) for v in element.findtext("data").split()])
-    except (TypeError, ValueError, AttributeError):
-        raise BadInput(f"{path}: {where}: malformed opencv-matrix") from None
-    if values.size != rows * cols or not np.all(np.isfinite(values)):
-        raise BadInput(f"{path}: {where}: expected {rows}x{cols} finite numbers, got {values.size}")
-    return values.reshape(rows, cols)
-
-
-def read_bboxes(path: Path) -> list[XmlObject]:
-    """Every ``<objectN>`` with a ``transform`` (others are skipped, as ``Annotation3D`` does), parsed one object at
-    a time so that memory stays that of the objects, not of the whole document tree."""
-    objects, depth = [], 0
-    try:
-        for event, element in ElementTree.iterparse(path, events=("start", "end")):
-            depth += 1 if event == "start" else -1
-            if event == "end" and depth == 1:
-                objects.extend(_object(element, path))
+        transform = None
+        for _, element in ElementTree.iterparse(path):
+            if element.tag == "transform":
+                transform = element
+            elif transform is not None and element.find("transform") is transform:
+                objects.add(element, transform)
                 element.clear()
+                transform = None
     except ElementTree.ParseError as error:
         raise BadInput(f"{path}: corrupt XML ({error})") from None
     except FileNotFoundError:
         raise BadInput(f"{path}: missing") from None
     except OSError as error:
         raise BadInput(f"{path}: unreadable ({error})") from None
-    return objects
+    return objects.boxes()
 
 
-def _object(element, path: Path) -> list[XmlObject]:
-    """The :class:`XmlObject` of an ``<objectN>`` element, none without a ``transform``."""
-    transform = element.find("transform")
-    if transform is None:
-        return []
-    where = element.tag
+def _numbers(texts: list[str]) -> bool:
+    """Whether every text is a number."""
     try:
-        kitti_id, instance_id, timestamp = (int(element.findtext(k)) for k in ("semanticId", "instanceId", "timestamp"))
-    except (TypeError, ValueError):
-        raise BadInput(f"{path}: {where}: semanticId, instanceId and timestamp must be integers") from None
-    matrix = _matrix(transform, path, f"{where}.transform")
-    if matrix.shape != (4, 4):
-        raise BadInput(f"{path}: {where}.transform: expected 4x4, got {matrix.shape[0]}x{matrix.shape[1]}")
-    return [XmlObject(kitti_id, instance_id, timestamp, matrix)]
+        np.array(texts, dtype=np.float64)
+    except ValueError:
+        return False
+    return True
+
+
+class _ObjectTexts:
+    """The texts of the fields :class:`XmlBoxes` keeps, per object, and their checked conversion."""
+
+    INTEGERS = ("semanticId", "instanceId", "timestamp")
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.tags, self.integers, self.shapes, self.data = [], [], [], []
+
+    def add(self, element, transform) -> None:
+        self.tags.append(element.tag)
+        self.integers.append(tuple(element.findtext(name) for name in self.INTEGERS))
+        self.shapes.append((transform.findtext("rows"), transform.findtext("cols")))
+        self.data.append(transform.findtext("data"))
+
+    def boxes(self) -> XmlBoxes:
+        integers = np.empty((len(self.tags), 3), dtype=np.int64)
+        numbers = []
+        for index, (tag, texts, shape, data) in enumerate(zip(self.tags, self.integers, self.shapes, self.data)):
+            try:
+                integers[index] = [int(text) for text in texts]
+            except (TypeError, ValueError):
+                raise BadInput(f"{self.path}: {tag}: semanticId, instanceId and timestamp must be integers") from None
+            values = data.split() if isinstance(data, str) else []
+            shape = tuple(text.strip() if isinstance(text, str) else text for text in shape)
+            if shape != ("4", "4") or len(values) != 16:
+                raise BadInput(f"{self.path}: {tag}.transform: expected a 4x4 opencv-matrix (rows, cols, 16 numbers), "
+                               f"got rows {shape[0]!r}, cols {shape[1]!r} and {len(values)} numbers")
+            numbers += values
+        try:
+            transforms = np.array(numbers, dtype=np.float64).reshape(-1, 4, 4)
+            bad = np.flatnonzero(~np.isfinite(transforms).all(axis=(1, 2)))
+        except ValueError:
+            bad = [next(index for index, data in enumerate(self.data) if not _numbers(data.split()))]
+        if len(bad):
+            raise BadInput(f"{self.path}: {self.tags[bad[0]]}.transform: expected 16 finite numbers")
+        return XmlBoxes(integers[:, 0], integers[:, 1], integers[:, 2], transforms)
 
 
 def read_scan(path: Path) -> np.ndarray:

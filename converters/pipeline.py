@@ -4,7 +4,9 @@ A dataset module provides ``plan_scenes(source, subsample, options) -> [ScenePla
 ``frames``; with ``--skip-bad`` a scene whose sequence-level input is bad is planned with its ``error``),
 ``convert_frames(source, out, plan, frames, options) -> FrameBatch``, which writes the sensor files of a run of the
 scene's frames and returns one record per converted frame, and ``scene_tables(source, plan, records, options) ->
-tables``, the scene's rows from the records of all its frames in order. With ``--skip-bad`` a bad frame is skipped
+tables``, the scene's rows from the records of all its frames in order; optionally ``prepare(source, plans, options,
+workers)``, called with the scenes this run converts before any of their frames (per-sequence input read once, in
+parallel, and inherited by the forked workers). With ``--skip-bad`` a bad frame is skipped
 by the dataset module, a bad scene or sequence here (listed with ``"frame": null`` in the report); without it either
 stops the run. ``--shard I/N`` (0 <= I < N) takes every N-th scene of the sorted plan starting at I. With several
 workers a scene's frames are converted in runs of up to ``RUN_FRAMES`` on any worker and its tables on the worker that
@@ -181,6 +183,8 @@ def convert(module, source: Path, out: Path, run: RunOptions, options) -> dict |
                                   "crop": list(options.crop) if options.crop else None}})
     index, count = run.shard
     todo = [p for p in plans[index::count] if not fragment_done(out, p.name)]
+    if hasattr(module, "prepare"):
+        module.prepare(source, todo, options, run.workers)
     jobs = [(module.__name__, source, out, plan, options) for plan in todo]
     with tqdm(total=sum(len(p.frames) for p in todo), desc=module.DATASET, unit="frame",
               disable=not run.progress, file=sys.stderr) as bar:

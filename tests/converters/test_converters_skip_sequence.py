@@ -41,12 +41,15 @@ def corrupt_xml(root: Path) -> Path:
     return path
 
 
-@pytest.mark.parametrize("damage", [corrupt_poses, corrupt_xml], ids=["poses", "xml"])
-def test_skip_bad_skips_the_sequence_and_keeps_the_rest_exact(damage, kitti360_replica, kitti360_store, tmp_path):
+@pytest.mark.parametrize("damage, workers", [(corrupt_poses, "1"), (corrupt_xml, "1"), (corrupt_xml, "2")],
+                         ids=["poses", "xml", "xml-2-workers"])
+def test_skip_bad_skips_the_sequence_and_keeps_the_rest_exact(damage, workers, kitti360_replica, kitti360_store,
+                                                              tmp_path):
+    """A corrupt XML is found while the sequences' boxes are read before conversion (in parallel with 2 workers)."""
     root = two_sequences(kitti360_replica, tmp_path / "source")
     path = damage(root)
     out = tmp_path / "store"
-    assert convertkit(["kitti360", str(root), str(out), "--quiet", "--skip-bad"]) == 0
+    assert convertkit(["kitti360", str(root), str(out), "--quiet", "--skip-bad", "--workers", workers]) == 0
     report = json.loads((out / "conversion_report.json").read_text())
     assert [(s["scene"], s["frame"]) for s in report["skipped"]] == \
         [("kitti360-0002-0000000000-0000000001", None), ("kitti360-0002-0000000002-0000000003", None)]
@@ -57,22 +60,27 @@ def test_skip_bad_skips_the_sequence_and_keeps_the_rest_exact(damage, kitti360_r
     assert convertkit(["check", str(out)]) == 0
 
 
-def test_bad_sequence_stops_without_skip_bad(kitti360_replica, tmp_path, capsys):
+@pytest.mark.parametrize("damage, workers", [(corrupt_poses, "1"), (corrupt_xml, "2")], ids=["poses", "xml-2-workers"])
+def test_bad_sequence_stops_without_skip_bad(damage, workers, kitti360_replica, tmp_path, capsys):
+    """The stop comes before any frame is converted."""
     root = two_sequences(kitti360_replica, tmp_path / "source")
-    path = corrupt_poses(root)
-    assert convertkit(["kitti360", str(root), str(tmp_path / "store"), "--quiet"]) == 2
+    path = damage(root)
+    assert convertkit(["kitti360", str(root), str(tmp_path / "store"), "--quiet", "--workers", workers]) == 2
     message = capsys.readouterr().err.strip()
     assert len(message.splitlines()) == 1 and str(path) in message
     assert not (tmp_path / "store" / VERSION).exists()
+    assert not list((tmp_path / "store").glob("samples/*/*"))
 
 
 def test_both_sequences_convert_when_good(kitti360_replica, tmp_path):
-    """The two-sequence source itself is valid: both sequences' scenes are converted (the test above is not
-    vacuous)."""
+    """The two-sequence source itself is valid: both sequences' scenes are converted (the tests above are not
+    vacuous), into the same store whether their boxes are read in one process or in two."""
     root = two_sequences(kitti360_replica, tmp_path / "source")
-    assert convertkit(["kitti360", str(root), str(tmp_path / "store"), "--quiet"]) == 0
-    scenes = json.loads((tmp_path / "store" / VERSION / "scene.json").read_text())
+    for workers in ("1", "2"):
+        assert convertkit(["kitti360", str(root), str(tmp_path / workers), "--quiet", "--workers", workers]) == 0
+    scenes = json.loads((tmp_path / "1" / VERSION / "scene.json").read_text())
     assert sorted(s["name"][:13] for s in scenes) == ["kitti360-0000"] * 2 + ["kitti360-0002"] * 2
+    assert snapshot(tmp_path / "1") == snapshot(tmp_path / "2")
 
 
 @pytest.mark.parametrize("workers", ["1", "2"])

@@ -1,0 +1,64 @@
+"""The KITTI-360 box XML reader against the official devkit's parse, and its messages on malformed objects."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from converters.kitti360_source import BadInput, read_bboxes
+from tests.synth.conftest import quiet
+
+SEQUENCE = "2013_05_28_drive_0000_sync"
+GOOD_DATA = " ".join(f"{v:.8e}" for v in [2.0, 0, 0, 10.5, 0, 1.5, 0, -3.0, 0, 0, 1.2, 0.6, 0, 0, 0, 1])
+
+
+def test_reader_equals_the_devkit_annotation_loader(kitti360scripts, kitti360_replica):
+    boxes = read_bboxes(kitti360_replica / "data_3d_bboxes" / "train" / f"{SEQUENCE}.xml")
+    annotation = quiet(kitti360scripts.annotation.Annotation3D, str(kitti360_replica / "data_3d_bboxes"), SEQUENCE)
+    labels, local2global = kitti360scripts.labels.kittiId2label, kitti360scripts.annotation.local2global
+    assert len(boxes) == annotation.num_bbox > 0
+    for kitti_id, instance_id, timestamp, transform in zip(boxes.kitti_id, boxes.instance_id, boxes.timestamp,
+                                                           boxes.transform):
+        obj = annotation.objects[local2global(labels[int(kitti_id)].id, int(instance_id))][int(timestamp)]
+        np.testing.assert_array_equal(transform[:3, :3], obj.R)
+        np.testing.assert_array_equal(transform[:3, 3], obj.T)
+        np.testing.assert_array_equal(transform[3], [0, 0, 0, 1])
+    assert (boxes.timestamp == -1).any() and (boxes.timestamp >= 0).any()
+
+
+def xml_file(tmp_path: Path, *objects: str) -> Path:
+    path = tmp_path / "boxes.xml"
+    path.write_text('<?xml version="1.0"?>\n<opencv_storage>\n' + "\n".join(objects) + "\n</opencv_storage>\n")
+    return path
+
+
+def xml_object(tag: str = "object1", semantic: str = "13", rows: str = "4", data: str = GOOD_DATA) -> str:
+    return (f"<{tag}>\n  <index>0</index>\n  <timestamp>-1</timestamp>\n  <semanticId>{semantic}</semanticId>\n"
+            f"  <instanceId>7</instanceId>\n  <transform type_id=\"opencv-matrix\">\n    <rows>{rows}</rows>\n"
+            f"    <cols>4</cols>\n    <dt>f</dt>\n    <data>\n      {data}</data></transform>\n"
+            f"  <vertices type_id=\"opencv-matrix\"><rows>1</rows><cols>3</cols><dt>f</dt><data>0 0 0</data>"
+            f"</vertices>\n</{tag}>")
+
+
+def test_objects_without_transform_and_other_entries_are_skipped(tmp_path):
+    path = xml_file(tmp_path, "<object1><label>sky</label></object1>", "<version>1</version>",
+                    xml_object("object2"), xml_object("object3", semantic="24"))
+    boxes = read_bboxes(path)
+    assert boxes.kitti_id.tolist() == [13, 24] and boxes.instance_id.tolist() == [7, 7]
+    assert boxes.timestamp.tolist() == [-1, -1]
+    np.testing.assert_array_equal(boxes.transform[1].ravel(), np.array(GOOD_DATA.split(), dtype=float))
+
+
+@pytest.mark.parametrize("damage, words", [
+    (dict(semantic="car"), "object2: semanticId, instanceId and timestamp must be integers"),
+    (dict(rows="3"), "object2.transform: expected a 4x4 opencv-matrix"),
+    (dict(data=" ".join(GOOD_DATA.split()[:15])), "object2.transform: expected a 4x4 opencv-matrix"),
+    (dict(data=GOOD_DATA.replace("1.05000000e+01", "ten")), "object2.transform: expected 16 finite numbers"),
+    (dict(data=GOOD_DATA.replace("1.05000000e+01", "nan")), "object2.transform: expected 16 finite numbers"),
+], ids=["id", "rows", "count", "word", "nan"])
+def test_malformed_object_names_file_and_object(tmp_path, damage, words):
+    path = xml_file(tmp_path, xml_object("object1"), xml_object("object2", **damage), xml_object("object3"))
+    with pytest.raises(BadInput) as error:
+        read_bboxes(path)
+    assert str(error.value).startswith(f"{path}: ") and words in str(error.value)
