@@ -17,6 +17,8 @@ Run: ``.venv/bin/python bench/convert.py [--frames 100] [--scale 1] [--replicas 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import os
 import resource
 import shutil
@@ -106,10 +108,11 @@ def clear_converter_caches() -> None:
 
 
 def timed_conversion(dataset: str, replica: Path, out: Path, workers: int) -> tuple[float, float]:
-    """(wall seconds, CPU seconds) of one conversion, its caches cleared first."""
+    """(wall seconds, CPU seconds) of one conversion, its caches cleared first (its summary is not printed)."""
     clear_converter_caches()
     start, cpu = time.perf_counter(), cpu_seconds()
-    assert convertkit([dataset, str(replica), str(out), "--quiet", "--workers", str(workers)]) == 0
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert convertkit([dataset, str(replica), str(out), "--quiet", "--workers", str(workers)]) == 0
     return time.perf_counter() - start, cpu_seconds() - cpu
 
 
