@@ -218,6 +218,12 @@ def lidar_from_camera(lidar_poses: dict, camera_poses: dict, frame: int) -> np.n
     return np.linalg.inv(lidar_poses[frame]) @ camera_poses[frame] @ SENSOR_FROM_CAMERA
 
 
+def rig_at(lidar_poses: dict, camera_poses: dict, channels, frame: int) -> np.ndarray:
+    """T_lidar<-camera (C, 4, 4) of ``channels`` at ``frame`` (one inversion of the LiDAR pose for all)."""
+    cameras = np.array([camera_poses[channel][frame] for channel in channels]).reshape(-1, 4, 4)
+    return np.linalg.inv(lidar_poses[frame]) @ cameras @ SENSOR_FROM_CAMERA
+
+
 def convert_frames(root: Path, out: Path, plan: ScenePlan, frames: tuple, options: Options) -> FrameBatch:
     """Write the sensor files of ``frames`` (a run of ``plan.frames``) under ``out``; records = ``(frame id,
     T_lidar<-camera (C, 4, 4) per channel, labels, boxes (L, 7), num_lidar_pts)`` of the converted frames."""
@@ -234,7 +240,7 @@ def convert_frames(root: Path, out: Path, plan: ScenePlan, frames: tuple, option
                 background.submit(store_image, out / camera_filename(plan.source, channel, frame_id), options.images,
                                   source, crops.get(channel))
             background.submit(write_lidar, points, out / camera_filename(plan.source, LIDAR, frame_id))
-            mounted = np.array([lidar_from_camera(lidar_poses, camera_poses[ch], int(frame_id)) for ch in images])
+            mounted = rig_at(lidar_poses, camera_poses, images, int(frame_id))
             batch.records.append((frame_id, mounted, [(label["id"], label["class"]) for label in labels], boxes,
                                   count_points_in_boxes(points[:, :3], box_transforms(boxes)).tolist()))
     return batch

@@ -27,6 +27,17 @@ def test_reader_equals_the_devkit_annotation_loader(kitti360scripts, kitti360_re
     assert (boxes.timestamp == -1).any() and (boxes.timestamp >= 0).any()
 
 
+def test_reader_on_the_format_example(shared_dir):
+    """One static car and one dynamic car at frames 300 and 301 (datasets.md §2.12's example file)."""
+    path = shared_dir / "data" / "kitti360" / "bboxes_format_example.xml"
+    boxes = read_bboxes(path)
+    assert boxes.kitti_id.tolist() == [13, 13, 13] and boxes.instance_id.tolist() == [1, 2, 2]
+    assert boxes.timestamp.tolist() == [-1, 300, 301]
+    first = path.read_text().split("<data>")[1].split("</data>")[0]
+    np.testing.assert_array_equal(boxes.transform[0].ravel(), np.array(first.split(), dtype=float))
+    np.testing.assert_array_equal(boxes.transform[:, 3], [[0, 0, 0, 1]] * 3)
+
+
 def xml_file(tmp_path: Path, *objects: str) -> Path:
     path = tmp_path / "boxes.xml"
     path.write_text('<?xml version="1.0"?>\n<opencv_storage>\n' + "\n".join(objects) + "\n</opencv_storage>\n")
