@@ -19,12 +19,14 @@ from __future__ import annotations
 
 import functools
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 import calibkit
+from calibkit.cli_support import UserError
 from calibkit.io.kitti360_calib import read_transforms
 from converters.background import BackgroundWriter
 from converters.boxes import box_parameters, count_points_in_boxes
@@ -189,9 +191,14 @@ def prepare(root: Path, plans: list[ScenePlan], options: Options, workers: int) 
     A bad XML stops here, or with ``--skip-bad`` gives its scenes that error when they are converted."""
     sequences = sorted({plan.source for plan in plans if not plan.error} - {s for r, s in KEPT_BOXES if r == root})
     if workers > 1 and len(sequences) > 1:
-        with ProcessPoolExecutor(min(workers, len(sequences))) as pool:
-            for sequence, boxes in zip(sequences, pool.map(read_sequence_boxes, [root] * len(sequences), sequences)):
-                KEPT_BOXES.keep((root, sequence), boxes)
+        try:
+            with ProcessPoolExecutor(min(workers, len(sequences))) as pool:
+                for sequence, boxes in zip(sequences, pool.map(read_sequence_boxes, [root] * len(sequences),
+                                                               sequences)):
+                    KEPT_BOXES.keep((root, sequence), boxes)
+        except BrokenProcessPool:
+            raise UserError("a process reading the box XMLs died (killed, e.g. for lack of memory); nothing was "
+                            "converted yet: run again with fewer --workers") from None
     for sequence in sequences:
         try:
             sequence_boxes(root, sequence)

@@ -3,12 +3,14 @@ report while the rest of the store is exactly the store of the good part; withou
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from pathlib import Path
 
 import pytest
 from test_converters_reliability import snapshot
 
+import converters.kitti360
 from converters.cli import main as convertkit
 
 GOOD, BAD = "2013_05_28_drive_0000_sync", "2013_05_28_drive_0002_sync"
@@ -119,3 +121,17 @@ def test_undecodable_image_is_a_bad_frame_when_cropping(kitti360_replica, tmp_pa
     report = json.loads((out / "conversion_report.json").read_text())
     assert [(s["frame"], str(image) in s["error"]) for s in report["skipped"]] == [(1, True)]
     assert report["samples"] == 3
+
+
+def die_reading(root: Path, sequence: str):
+    os._exit(1)
+
+
+def test_a_dying_box_reader_ends_the_run_with_one_line(kitti360_replica, tmp_path, capsys, monkeypatch):
+    """A process reading a sequence's XML in parallel that dies (e.g. killed for memory) stops before any frame."""
+    root = two_sequences(kitti360_replica, tmp_path / "source")
+    monkeypatch.setattr(converters.kitti360, "read_sequence_boxes", die_reading)
+    assert convertkit(["kitti360", str(root), str(tmp_path / "store"), "--quiet", "--workers", "2"]) == 2
+    message = capsys.readouterr().err.strip()
+    assert len(message.splitlines()) == 1 and "reading the box XMLs died" in message and "--workers" in message
+    assert not list((tmp_path / "store").glob("samples/*/*"))
