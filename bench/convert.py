@@ -12,7 +12,8 @@ not depend on the number of scenes) and the CPU seconds of each run (this proces
 no parallel overhead, whatever the machine's load). KITTI-360 and Fisheye3DOD images are linked; Dur360BEV's
 hemispheres must be decoded from the dual-fisheye frame and encoded, so its warm line adds a second floor that also
 does that (read and decode every frame PNG, encode and write its two hemisphere PNGs) and the time against it.
-Run: ``.venv/bin/python bench/convert.py [--frames 100] [--scale 1] [--replicas DIR] [--repeats 3] [--cold]``.
+Run: ``.venv/bin/python bench/convert.py [--frames 100] [--scale 1] [--replicas DIR] [--repeats 3] [--cold]
+[--datasets kitti360 ...]``.
 """
 from __future__ import annotations
 
@@ -124,6 +125,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3, help="interleaved measurements; the fastest of each counts")
     parser.add_argument("--cold", action="store_true", help="also measure with the page cache dropped before each "
                         "measurement (needs write access to /proc/sys/vm/drop_caches)")
+    parser.add_argument("--datasets", nargs="+", choices=list(SCANS), default=list(SCANS), help="default: all three")
     args = parser.parse_args()
     if args.cold and not os.access(DROP_CACHES, os.W_OK):
         parser.error(f"--cold needs write access to {DROP_CACHES}")
@@ -131,7 +133,8 @@ def main() -> None:
           "2-worker speed-up below)")
     with tempfile.TemporaryDirectory(prefix="bench-convert-") as folder:
         root = Path(folder)
-        for dataset, pattern in SCANS.items():
+        for dataset in args.datasets:
+            pattern = SCANS[dataset]
             replica = (args.replicas or root) / f"{dataset}-{args.frames}-{args.scale:g}"
             if not (replica / "synthetic_ground_truth.json").is_file():
                 shutil.rmtree(replica, ignore_errors=True)
