@@ -208,18 +208,14 @@ def crop_windows(root: Path, plan: ScenePlan, crop_size: tuple[int, int] | None)
     for channel, poses in camera_poses.items():
         frame = next((int(f) for f in plan.frames if int(f) in lidar_poses and int(f) in poses), None)
         if frame is not None:
-            windows[channel] = crop_window(load_camera(root), lidar_from_camera(lidar_poses, poses, frame), crop_size,
-                                           f"{root / 'calib_results.txt'} ({channel})")
+            windows[channel] = crop_window(load_camera(root), rig_at(lidar_poses, camera_poses, [channel], frame)[0],
+                                           crop_size, f"{root / 'calib_results.txt'} ({channel})")
     return windows
 
 
-def lidar_from_camera(lidar_poses: dict, camera_poses: dict, frame: int) -> np.ndarray:
-    """T_lidar<-camera (4, 4) at ``frame`` from the two ``sensor_metadata.txt`` poses (OpenCV camera axes)."""
-    return np.linalg.inv(lidar_poses[frame]) @ camera_poses[frame] @ SENSOR_FROM_CAMERA
-
-
 def rig_at(lidar_poses: dict, camera_poses: dict, channels, frame: int) -> np.ndarray:
-    """T_lidar<-camera (C, 4, 4) of ``channels`` at ``frame`` (one inversion of the LiDAR pose for all)."""
+    """T_lidar<-camera (C, 4, 4) of ``channels`` at ``frame`` from the ``sensor_metadata.txt`` poses of the LiDAR
+    and of each channel's camera (OpenCV camera axes)."""
     cameras = np.array([camera_poses[channel][frame] for channel in channels]).reshape(-1, 4, 4)
     return np.linalg.inv(lidar_poses[frame]) @ cameras @ SENSOR_FROM_CAMERA
 
