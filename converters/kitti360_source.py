@@ -132,39 +132,40 @@ def _numbers(texts: list[str]) -> bool:
 
 
 class _ObjectTexts:
-    """The texts of the fields :class:`XmlBoxes` keeps, per object, and their checked conversion."""
+    """The checked fields of each object :class:`XmlBoxes` keeps; its 16 transform numbers still as texts, one run
+    per object in ``numbers``, until all are read."""
 
     INTEGERS = ("semanticId", "instanceId", "timestamp")
 
     def __init__(self, path: Path):
         self.path = path
-        self.tags, self.integers, self.shapes, self.data = [], [], [], []
+        self.tags, self.integers, self.numbers = [], [], []
 
     def add(self, element, transform) -> None:
-        self.tags.append(element.tag)
-        self.integers.append(tuple(element.findtext(name) for name in self.INTEGERS))
-        self.shapes.append((transform.findtext("rows"), transform.findtext("cols")))
-        self.data.append(transform.findtext("data"))
+        """Keep an object: BadInput naming it when an id is not an integer or its transform not a 4x4 matrix."""
+        tag = element.tag
+        try:
+            self.integers.append([int(element.findtext(name)) for name in self.INTEGERS])
+        except (TypeError, ValueError):
+            raise BadInput(f"{self.path}: {tag}: semanticId, instanceId and timestamp must be integers") from None
+        rows, cols = ((transform.findtext(name) or "").strip() for name in ("rows", "cols"))
+        values = (transform.findtext("data") or "").split()
+        if (rows, cols) != ("4", "4") or len(values) != 16:
+            raise BadInput(f"{self.path}: {tag}.transform: expected a 4x4 opencv-matrix (rows, cols, 16 numbers), "
+                           f"got rows {rows!r}, cols {cols!r} and {len(values)} numbers")
+        self.tags.append(tag)
+        self.numbers += values
 
     def boxes(self) -> XmlBoxes:
-        integers = np.empty((len(self.tags), 3), dtype=np.int64)
-        numbers = []
-        for index, (tag, texts, shape, data) in enumerate(zip(self.tags, self.integers, self.shapes, self.data)):
-            try:
-                integers[index] = [int(text) for text in texts]
-            except (TypeError, ValueError):
-                raise BadInput(f"{self.path}: {tag}: semanticId, instanceId and timestamp must be integers") from None
-            values = data.split() if isinstance(data, str) else []
-            shape = tuple(text.strip() if isinstance(text, str) else text for text in shape)
-            if shape != ("4", "4") or len(values) != 16:
-                raise BadInput(f"{self.path}: {tag}.transform: expected a 4x4 opencv-matrix (rows, cols, 16 numbers), "
-                               f"got rows {shape[0]!r}, cols {shape[1]!r} and {len(values)} numbers")
-            numbers += values
+        """The kept objects, every transform converted at once; BadInput naming the first with a non-number or a
+        non-finite value."""
+        integers = np.array(self.integers, dtype=np.int64).reshape(-1, 3)
         try:
-            transforms = np.array(numbers, dtype=np.float64).reshape(-1, 4, 4)
+            transforms = np.array(self.numbers, dtype=np.float64).reshape(-1, 4, 4)
             bad = np.flatnonzero(~np.isfinite(transforms).all(axis=(1, 2)))
         except ValueError:
-            bad = [next(index for index, data in enumerate(self.data) if not _numbers(data.split()))]
+            bad = [next(index for index in range(len(self.tags))
+                        if not _numbers(self.numbers[16 * index:16 * index + 16]))]
         if len(bad):
             raise BadInput(f"{self.path}: {self.tags[bad[0]]}.transform: expected 16 finite numbers")
         return XmlBoxes(integers[:, 0], integers[:, 1], integers[:, 2], transforms)
