@@ -31,8 +31,8 @@ from calibkit.io.kitti360_calib import read_transforms
 from converters.background import BackgroundWriter
 from converters.boxes import box_parameters, count_points_in_boxes
 from converters.image_crop import crop_window, cropped_record, read_window
-from converters.kitti360_source import (BadInput, XmlBoxes, read_bboxes, read_poses, read_scan, read_timestamps,
-                                        read_windows)
+from converters.kitti360_source import (BadInput, XmlBoxes, bbox_parts, read_bboxes, read_poses, read_scan,
+                                        read_timestamps, read_windows)
 from converters.nuscenes_store import (attribute_rows, category_rows, chained_frame_tables, link_chain, log_and_map,
                                        pose_record, pose_records, token)
 from converters.rotations import yawed_quaternions
@@ -150,14 +150,33 @@ def load_sequence(root: Path, sequence: str) -> SequenceFrames:
                           camera_stamps)
 
 
-def read_sequence_boxes(root: Path, sequence: str) -> SequenceBoxes | str:
-    """The boxes of ``data_3d_bboxes/train/<sequence>.xml``, or the BadInput message of the file."""
-    xml = root / "data_3d_bboxes" / "train" / f"{sequence}.xml"
+def bbox_xml(root: Path, sequence: str) -> Path:
+    return root / "data_3d_bboxes" / "train" / f"{sequence}.xml"
+
+
+def read_objects(xml: Path, part: tuple[int, int] | None = None) -> XmlBoxes | str:
+    """The objects of ``xml`` (of a byte range of its root's children with ``part``, :func:`bbox_parts`), or the
+    BadInput message."""
     try:
-        objects = read_bboxes(xml)
+        return read_bboxes(xml, part)
+    except BadInput as error:
+        return str(error)
+
+
+def known_boxes(xml: Path, objects: XmlBoxes | str) -> SequenceBoxes | str:
+    """The boxes of the known-class ``objects`` read from ``xml``, or the BadInput message."""
+    if isinstance(objects, str):
+        return objects
+    try:
         return sequence_boxes_from(objects.subset(np.isin(objects.kitti_id, list(LABELS))), xml)
     except BadInput as error:
         return str(error)
+
+
+def read_sequence_boxes(root: Path, sequence: str) -> SequenceBoxes | str:
+    """The boxes of ``data_3d_bboxes/train/<sequence>.xml``, or the BadInput message of the file."""
+    xml = bbox_xml(root, sequence)
+    return known_boxes(xml, read_objects(xml))
 
 
 class KeptBoxes(dict):
@@ -186,25 +205,46 @@ def sequence_boxes(root: Path, sequence: str) -> SequenceBoxes:
 
 
 def prepare(root: Path, plans: list[ScenePlan], options: Options, workers: int) -> None:
-    """Read the boxes of the sequences that ``plans`` convert before their frames: in up to ``workers`` processes
-    at once, so that a dataset's sequences are parsed in parallel and the forked conversion workers inherit them.
-    A bad XML stops here, or with ``--skip-bad`` gives its scenes that error when they are converted."""
+    """Read the boxes of the sequences that ``plans`` convert before their frames: with ``workers`` > 1 in that
+    many processes, each XML cut into parts (:func:`bbox_parts`) when there are fewer sequences than workers, so
+    that the forked conversion workers inherit them. A part that does not read has its whole XML read again here,
+    which gives the file's own result or message. A bad XML stops here, or with ``--skip-bad`` gives its scenes
+    that error when they are converted."""
     sequences = sorted({plan.source for plan in plans if not plan.error} - {s for r, s in KEPT_BOXES if r == root})
-    if workers > 1 and len(sequences) > 1:
-        try:
-            with ProcessPoolExecutor(min(workers, len(sequences))) as pool:
-                for sequence, boxes in zip(sequences, pool.map(read_sequence_boxes, [root] * len(sequences),
-                                                               sequences)):
-                    KEPT_BOXES.keep((root, sequence), boxes)
-        except BrokenProcessPool:
-            raise UserError("a process reading the box XMLs died (killed, e.g. for lack of memory); nothing was "
-                            "converted yet: run again with fewer --workers") from None
+    if workers > 1 and sequences:
+        pieces = -(-workers // len(sequences))
+        tasks = [(sequence, part) for sequence in sequences for part in bbox_parts(bbox_xml(root, sequence), pieces)]
+        if len(tasks) > 1:
+            for sequence, boxes in _read_in_processes(root, tasks, workers).items():
+                KEPT_BOXES.keep((root, sequence), boxes)
     for sequence in sequences:
         try:
             sequence_boxes(root, sequence)
         except BadInput:
             if not options.skip_bad:
                 raise
+
+
+def _read_in_processes(root: Path, tasks: list[tuple], workers: int) -> dict:
+    """sequence -> its boxes or BadInput message, from ``tasks`` (sequence, part) read in up to ``workers``
+    processes."""
+    xmls = [bbox_xml(root, sequence) for sequence, _ in tasks]
+    try:
+        with ProcessPoolExecutor(min(workers, len(tasks))) as pool:
+            objects = list(pool.map(read_objects, xmls, [part for _, part in tasks]))
+    except BrokenProcessPool:
+        raise UserError("a process reading the box XMLs died (killed, e.g. for lack of memory); nothing was "
+                        "converted yet: run again with fewer --workers") from None
+    parts: dict[str, list] = {}
+    for (sequence, _), read in zip(tasks, objects):
+        parts.setdefault(sequence, []).append(read)
+    out = {}
+    for sequence, read in parts.items():
+        if len(read) > 1 and any(isinstance(r, str) for r in read):
+            out[sequence] = read_sequence_boxes(root, sequence)
+        else:
+            out[sequence] = known_boxes(bbox_xml(root, sequence), read[0] if len(read) == 1 else XmlBoxes.joined(read))
+    return out
 
 
 def plan_scenes(root: Path, subsample: int, options: Options) -> list[ScenePlan]:

@@ -6,6 +6,7 @@ Frames: poses are T_world<-pose (FRD IMU, 4x4); boxes are world-frame ``transfor
 from __future__ import annotations
 
 import calendar
+import io
 import re
 import xml.etree.ElementTree as ElementTree
 from dataclasses import dataclass
@@ -17,6 +18,10 @@ from converters.work import BadInput, read_scan_records, read_text
 
 TIMESTAMP = re.compile(r"^(\d{4}-\d{2}-\d{2})[ _tT](\d{2}):(\d{2}):(\d{2})(?:\.(\d{1,9}))?$")
 WINDOW = re.compile(r"^data_3d_semantics/train/(?P<seq>[A-Za-z0-9_]+)/static/(?P<start>\d+)_(?P<end>\d+)\.ply$")
+XML_HEAD = re.compile(rb"\s*(?P<declaration><\?xml[^>]*\?>)?\s*<[A-Za-z_][^<>]*>")
+UTF8_COMPATIBLE = re.compile(rb"""encoding\s*=\s*["'](utf-8|us-ascii|ascii)["']""", re.IGNORECASE)
+LINE_ELEMENT = re.compile(rb"\n<[A-Za-z_]")   # OpenCV's FileStorage writes the root's children unindented
+MIN_PART_BYTES = 1 << 20                       # bbox_parts: no part smaller than this
 # Timestamps are local clock strings without a zone; they are read as UTC so that the store does not depend on the
 # converting machine's time zone (FishBEVOD uses the machine's zone, datasets.md §2.5) [inferred].
 SCAN_FLOATS = 4
@@ -44,6 +49,12 @@ class XmlBoxes:
     def subset(self, keep: np.ndarray) -> XmlBoxes:
         """The objects selected by ``keep`` (a (K,) mask or indices), in file order."""
         return XmlBoxes(self.kitti_id[keep], self.instance_id[keep], self.timestamp[keep], self.transform[keep])
+
+    @staticmethod
+    def joined(parts: list[XmlBoxes]) -> XmlBoxes:
+        """The objects of ``parts`` (runs of one file, :func:`bbox_parts`) in their order."""
+        return XmlBoxes(*(np.concatenate([getattr(part, name) for part in parts])
+                          for name in ("kitti_id", "instance_id", "timestamp", "transform")))
 
 
 def read_timestamps(path: Path) -> list[int | None]:
@@ -99,14 +110,15 @@ def read_windows(root: Path) -> list[Window]:
     return windows
 
 
-def read_bboxes(path: Path) -> XmlBoxes:
-    """Every child of the root with a ``transform`` (others are skipped, as ``Annotation3D`` does). Only end events
+def read_bboxes(path: Path, part: tuple[int, int] | None = None) -> XmlBoxes:
+    """Every child of the root with a ``transform`` (others are skipped, as ``Annotation3D`` does); with ``part``
+    only the children in that byte range of :func:`bbox_parts`, read as a document of their own. Only end events
     are read and each object is cleared once taken, so memory stays that of the fields kept, not of the document
     tree; the numbers are converted all at once."""
     objects = _ObjectTexts(path)
     try:
         transform = None
-        for _, element in ElementTree.iterparse(path):
+        for _, element in ElementTree.iterparse(path if part is None else _part_document(path, part)):
             if element.tag == "transform":
                 transform = element
             elif transform is not None and element.find("transform") is transform:
@@ -120,6 +132,51 @@ def read_bboxes(path: Path) -> XmlBoxes:
     except OSError as error:
         raise BadInput(f"{path}: unreadable ({error})") from None
     return objects.boxes()
+
+
+def bbox_parts(path: Path, count: int) -> list[tuple[int, int] | None]:
+    """Byte ranges that split the root's children into up to ``count`` runs of about equal size (at least
+    ``MIN_PART_BYTES``), each cut before a line that starts an element, for :func:`read_bboxes` in parallel; ``[None]``
+    (the whole file) when it is small or does not start with the root tag (after an optional declaration of a
+    UTF-8 compatible encoding). A cut is only a guess: a range that is not well-formed content of the root fails
+    to read, and every range reads well-formed only when all cuts lie between the root's children, so that the
+    runs together are exactly the file's children."""
+    try:
+        data = path.read_bytes() if count > 1 and path.stat().st_size >= 2 * MIN_PART_BYTES else b""
+    except OSError:
+        data = b""
+    bounds = _content_bounds(data)
+    if bounds is None:
+        return [None]
+    start, end = bounds
+    count = min(count, (end - start) // MIN_PART_BYTES)
+    cuts = [start]
+    for k in range(1, count):
+        cut = LINE_ELEMENT.search(data, max(cuts[-1], start + (end - start) * k // count), end)
+        if cut is None:
+            break
+        cuts.append(cut.start() + 1)
+    return list(zip(cuts, cuts[1:] + [end])) if len(cuts) > 1 else [None]
+
+
+def _content_bounds(data: bytes) -> tuple[int, int] | None:
+    """Where the root's content starts (after its start tag) and ends (at the file's last end tag), when the file
+    starts with the root tag after an optional declaration of a UTF-8 compatible encoding; None otherwise."""
+    head = XML_HEAD.match(data)
+    declaration = head["declaration"] or b"" if head else b""
+    if head is None or b"encoding" in declaration and not UTF8_COMPATIBLE.search(declaration):
+        return None
+    tail = data.rfind(b"</")
+    return (head.end(), tail) if tail >= head.end() else None
+
+
+def _part_document(path: Path, part: tuple[int, int]) -> io.BytesIO:
+    """The file with only the root's children in ``part`` (:func:`bbox_parts`)."""
+    data = path.read_bytes()
+    bounds = _content_bounds(data)
+    if bounds is None:
+        raise BadInput(f"{path}: changed while being read")
+    return io.BytesIO(data[:bounds[0]] + data[part[0]:part[1]] + data[bounds[1]:])
 
 
 def _numbers(texts: list[str]) -> bool:

@@ -123,14 +123,14 @@ def test_undecodable_image_is_a_bad_frame_when_cropping(kitti360_replica, tmp_pa
     assert report["samples"] == 3
 
 
-def die_reading(root: Path, sequence: str):
+def die_reading(xml: Path, part):
     os._exit(1)
 
 
 def test_a_dying_box_reader_ends_the_run_with_one_line(kitti360_replica, tmp_path, capsys, monkeypatch):
     """A process reading a sequence's XML in parallel that dies (e.g. killed for memory) stops before any frame."""
     root = two_sequences(kitti360_replica, tmp_path / "source")
-    monkeypatch.setattr(converters.kitti360, "read_sequence_boxes", die_reading)
+    monkeypatch.setattr(converters.kitti360, "read_objects", die_reading)
     assert convertkit(["kitti360", str(root), str(tmp_path / "store"), "--quiet", "--workers", "2"]) == 2
     message = capsys.readouterr().err.strip()
     assert len(message.splitlines()) == 1 and "reading the box XMLs died" in message and "--workers" in message

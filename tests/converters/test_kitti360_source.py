@@ -1,4 +1,5 @@
-"""The KITTI-360 box XML reader against the official devkit's parse, and its messages on malformed objects."""
+"""The KITTI-360 box XML reader against the official devkit's parse, its messages on malformed objects, and its
+reading in parts."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -6,7 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from converters.kitti360_source import BadInput, read_bboxes
+from converters import kitti360_source
+from converters.kitti360_source import BadInput, XmlBoxes, bbox_parts, read_bboxes
 from tests.synth.conftest import quiet
 
 SEQUENCE = "2013_05_28_drive_0000_sync"
@@ -73,3 +75,41 @@ def test_malformed_object_names_file_and_object(tmp_path, damage, words):
     with pytest.raises(BadInput) as error:
         read_bboxes(path)
     assert str(error.value).startswith(f"{path}: ") and words in str(error.value)
+
+
+def test_parts_read_one_by_one_give_the_whole_file(kitti360_replica, monkeypatch):
+    path = kitti360_replica / "data_3d_bboxes" / "train" / f"{SEQUENCE}.xml"
+    monkeypatch.setattr(kitti360_source, "MIN_PART_BYTES", path.stat().st_size // 8)
+    parts = bbox_parts(path, 3)
+    assert len(parts) == 3 and all(end == start for (_, end), (start, _) in zip(parts, parts[1:]))
+    pieces = [read_bboxes(path, part) for part in parts]
+    assert all(len(piece) for piece in pieces)
+    joined, whole = XmlBoxes.joined(pieces), read_bboxes(path)
+    for name in ("kitti_id", "instance_id", "timestamp", "transform"):
+        np.testing.assert_array_equal(getattr(joined, name), getattr(whole, name))
+
+
+UNINDENTED = "\n".join(f"<note{i}>-</note{i}>" for i in range(200))
+
+
+@pytest.mark.parametrize("middle", [f"<!--\n{UNINDENTED}\n-->", f"<object9>\n{UNINDENTED}\n</object9>"],
+                         ids=["comment", "object"])
+def test_a_part_cut_inside_a_child_or_comment_does_not_read(tmp_path, monkeypatch, middle):
+    """Cuts are guesses (lines that start an element); one that is not between the root's children fails."""
+    path = xml_file(tmp_path, xml_object("object1"), middle, xml_object("object2"))
+    monkeypatch.setattr(kitti360_source, "MIN_PART_BYTES", 1)
+    first, second = bbox_parts(path, 2)
+    assert path.read_bytes()[first[1]:].startswith(b"<note")
+    with pytest.raises(BadInput):
+        read_bboxes(path, first)
+    assert len(read_bboxes(path)) == 2
+
+
+@pytest.mark.parametrize("head", ['<?xml version="1.0" encoding="ISO-2022-JP"?>\n',
+                                  '<?xml version="1.0"?>\n<!DOCTYPE opencv_storage>\n'], ids=["encoding", "doctype"])
+def test_files_not_starting_with_a_plain_root_are_read_whole(tmp_path, monkeypatch, head):
+    path = xml_file(tmp_path, *(xml_object(f"object{i}") for i in range(1, 9)))
+    monkeypatch.setattr(kitti360_source, "MIN_PART_BYTES", 1)
+    assert len(bbox_parts(path, 2)) == 2
+    path.write_text(head + path.read_text().split("\n", 1)[1])
+    assert bbox_parts(path, 2) == [None] and len(read_bboxes(path)) == 8
