@@ -18,6 +18,8 @@ in ``OUT/.plan.json``, so shards converted into separate folders can be joined b
 """
 from __future__ import annotations
 
+import contextlib
+import gc
 import importlib
 import json
 import sys
@@ -171,6 +173,24 @@ def _run_parallel(jobs: list, workers: int, size: int, bar) -> None:
 
 def convert(module, source: Path, out: Path, run: RunOptions, options) -> dict | None:
     """Convert ``source`` into ``out``; returns the report when the store was completed, else None."""
+    with frozen_heap():
+        return _convert(module, source, out, run, options)
+
+
+@contextlib.contextmanager
+def frozen_heap():
+    """Keep the objects that exist on entry (modules, then the plan and the per-sequence input once ``gc.freeze``
+    is called again) out of every garbage collection until exit: the collections that the parsing and the table
+    rows trigger then scan only new objects (10 % of a KITTI-360 run otherwise), and forked workers do not touch
+    the pages of the frozen objects."""
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+
+
+def _convert(module, source: Path, out: Path, run: RunOptions, options) -> dict | None:
     _check_paths(source, out, run)
     out.mkdir(parents=True, exist_ok=True)
     _remove_temporaries(out)
@@ -185,6 +205,7 @@ def convert(module, source: Path, out: Path, run: RunOptions, options) -> dict |
     todo = [p for p in plans[index::count] if not fragment_done(out, p.name)]
     if hasattr(module, "prepare"):
         module.prepare(source, todo, options, run.workers)
+    gc.freeze()
     jobs = [(module.__name__, source, out, plan, options) for plan in todo]
     with tqdm(total=sum(len(p.frames) for p in todo), desc=module.DATASET, unit="frame",
               disable=not run.progress, file=sys.stderr) as bar:

@@ -2,6 +2,7 @@
 tables as one run; a worker that dies ends the run with one line and keeps what was committed for --resume."""
 from __future__ import annotations
 
+import gc
 import json
 import os
 import sys
@@ -63,3 +64,17 @@ def test_a_dying_worker_ends_the_run_with_one_line_and_resume_finishes(tmp_path)
     for name in ("sample", "scene", "splits"):
         assert (tmp_path / "out" / "v1.0-toy" / f"{name}.json").read_bytes() == \
             (tmp_path / "clean" / "v1.0-toy" / f"{name}.json").read_bytes()
+
+
+def test_the_heap_frozen_for_a_run_is_released_after_it_even_when_it_fails(tmp_path):
+    """A conversion keeps the objects that exist when it starts out of garbage collections, but only while it runs:
+    a program that converts in-process gets its heap back as it was."""
+    source = tmp_path / "source"
+    source.mkdir()
+    frozen_before = gc.get_freeze_count()
+    assert run(source, tmp_path / "out", 1)["samples"] == 13
+    assert gc.get_freeze_count() == frozen_before
+    (source / DIE).touch()
+    with pytest.raises(UserError, match="worker process died"):
+        run(source, tmp_path / "dies", 2)
+    assert gc.get_freeze_count() == frozen_before
