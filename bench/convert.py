@@ -30,10 +30,6 @@ from pathlib import Path
 
 import cv2
 
-import converters.dur360bev
-import converters.fisheye3dod
-import converters.kitti360
-import converters.sensor_files
 from calibkit.dur360bev_rig import upright_halves
 from converters.cli import main as convertkit
 
@@ -99,18 +95,9 @@ def cpu_seconds() -> float:
     return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
-def clear_converter_caches() -> None:
-    """Forget what the converters keep between calls (parsed sequences, calibrations, metadata), so each timed
-    conversion reads and parses its source as a fresh ``convertkit`` process does."""
-    for module in (converters.kitti360, converters.fisheye3dod, converters.dur360bev, converters.sensor_files):
-        for value in vars(module).values():
-            if not isinstance(value, type) and callable(getattr(value, "cache_clear", None)):
-                value.cache_clear()
-
-
 def timed_conversion(dataset: str, replica: Path, out: Path, workers: int) -> tuple[float, float]:
-    """(wall seconds, CPU seconds) of one conversion, its caches cleared first (its summary is not printed)."""
-    clear_converter_caches()
+    """(wall seconds, CPU seconds) of one conversion (which reads its source afresh, as a new process does, since
+    the converters forget their caches with every run; its summary is not printed)."""
     start, cpu = time.perf_counter(), cpu_seconds()
     with contextlib.redirect_stdout(io.StringIO()):
         assert convertkit([dataset, str(replica), str(out), "--quiet", "--workers", str(workers)]) == 0

@@ -36,7 +36,7 @@ from converters.nuscenes_store import (attribute_rows, category_rows, chained_fr
                                        pose_records, token)
 from converters.rotations import matrix_quaternions, yawed_quaternions
 from converters.sensor_files import LIDAR_RECORD, store_image, write_lidar
-from converters.work import BadInput, FrameBatch, Options, ScenePlan, read_scan_records, read_text
+from converters.work import BadInput, FrameBatch, Options, ScenePlan, read_scan_records, read_text, run_cache
 
 DATASET = "dur360bev"
 CLASSES = ("car", "cyclist", "pedestrian")
@@ -79,7 +79,7 @@ def read_split(root: Path, count: int) -> dict[str, list[int]]:
     return {key: document[key] for key in SPLITS}
 
 
-@functools.lru_cache(maxsize=2)
+@run_cache(2)
 def load_index(root: Path) -> tuple[list[str], dict[str, list]]:
     """Frame stems and the timestamps of every modality (equal counts asserted, as the official loader)."""
     stems = frame_stems(root)
@@ -116,7 +116,7 @@ def plan_scenes(root: Path, subsample: int, options: Options) -> list[ScenePlan]
     return plans
 
 
-@functools.lru_cache(maxsize=8)
+@run_cache(8)
 def hemisphere_rig(calibration: Path | None, channel: str, size: int):
     """``(camera, T_lidar<-camera (4, 4), source)`` of a hemisphere: from ``calibkit fill-dur360bev``'s JSON (its
     OCam model and extrinsics per channel), from a single camera file (both lenses, official mounting), or the
@@ -233,7 +233,7 @@ def frame_inputs(root: Path, stem: str, stamps: dict, position: dict):
     return points, labels, world_from_lidar, images
 
 
-@functools.lru_cache(maxsize=8)
+@run_cache(8)
 def hemisphere_window(calibration: Path | None, channel: str, size: int, crop: tuple[int, int] | None):
     """The ``--images crop`` window of a ``size`` x ``size`` hemisphere (None: the whole hemisphere)."""
     if crop is None:

@@ -26,7 +26,7 @@ from converters.nuscenes_store import (attribute_rows, category_rows, chained_fr
                                        pose_record, pose_records, token)
 from converters.rotations import matrix_quaternions, yawed_quaternions
 from converters.sensor_files import store_image, write_lidar
-from converters.work import BadInput, FrameBatch, Options, ScenePlan, read_scan_records, read_text
+from converters.work import BadInput, FrameBatch, Options, ScenePlan, read_scan_records, read_text, run_cache
 
 DATASET = "fisheye3dod"
 CLASSES = ("Car", "Van", "Truck", "Bus", "Pedestrian", "Cyclist")
@@ -53,7 +53,7 @@ def carla_matrix(location, rotation_deg) -> np.ndarray:
                      [sp, -cp * sr, cp * cr, z], [0.0, 0.0, 0.0, 1.0]])
 
 
-@functools.lru_cache(maxsize=64)
+@run_cache(64)
 def read_metadata(path: Path) -> dict[int, np.ndarray]:
     """``{frame: T_world<-sensor}`` of a ``sensor_metadata.txt``."""
     poses = {}
@@ -112,7 +112,7 @@ def plan_scenes(root: Path, subsample: int, options: Options) -> list[ScenePlan]
     return plans
 
 
-@functools.lru_cache(maxsize=2)
+@run_cache(2)
 def load_camera(root: Path):
     return calibkit.load_camera(root / "calib_results.txt")
 
@@ -197,7 +197,7 @@ def scene_poses(folder: Path) -> tuple[dict, dict]:
             {ch: read_metadata(folder / name / "sensor_metadata.txt") for ch, name in CAMERAS.items()})
 
 
-@functools.lru_cache(maxsize=8)
+@run_cache(8)
 def crop_windows(root: Path, plan: ScenePlan, crop_size: tuple[int, int] | None) -> dict:
     """channel -> ``--images crop`` window from the scene's first frame posed for the LiDAR and that camera ({}
     without a crop)."""

@@ -37,7 +37,7 @@ from converters.nuscenes_store import (attribute_rows, category_rows, chained_fr
                                        pose_record, pose_records, token)
 from converters.rotations import yawed_quaternions
 from converters.sensor_files import store_image, write_lidar
-from converters.work import FrameBatch, Options, ScenePlan
+from converters.work import RUN_CACHES, FrameBatch, Options, ScenePlan, run_cache
 
 DATASET = "kitti360"
 FLU_FROM_FRD = np.diag([1.0, -1.0, -1.0, 1.0])
@@ -74,7 +74,7 @@ class Calibration:
     cameras: dict                         # channel -> calibkit camera
 
 
-@functools.lru_cache(maxsize=4)
+@run_cache(4)
 def load_calibration(root: Path) -> Calibration:
     folder = root / "calibration"
     to_pose = read_transforms(folder / "calib_cam_to_pose.txt")
@@ -130,7 +130,7 @@ def sequence_dir(root: Path, kind: str, sequence: str) -> Path:
     return root / kind / sequence
 
 
-@functools.lru_cache(maxsize=SEQUENCES_KEPT)
+@run_cache(SEQUENCES_KEPT)
 def load_sequence(root: Path, sequence: str) -> SequenceFrames:
     """Poses and timestamps of a sequence (what planning needs)."""
     velo = sequence_dir(root, "data_3d_raw", sequence) / "velodyne_points"
@@ -192,6 +192,7 @@ class KeptBoxes(dict):
 
 
 KEPT_BOXES = KeptBoxes()
+RUN_CACHES.append(KEPT_BOXES)
 
 
 def sequence_boxes(root: Path, sequence: str) -> SequenceBoxes:
@@ -210,7 +211,7 @@ def prepare(root: Path, plans: list[ScenePlan], options: Options, workers: int) 
     that the forked conversion workers inherit them. A part that does not read has its whole XML read again here,
     which gives the file's own result or message. A bad XML stops here, or with ``--skip-bad`` gives its scenes
     that error when they are converted."""
-    sequences = sorted({plan.source for plan in plans if not plan.error} - {s for r, s in KEPT_BOXES if r == root})
+    sequences = sorted({plan.source for plan in plans if not plan.error})
     if workers > 1 and sequences:
         pieces = -(-workers // len(sequences))
         tasks = [(sequence, part) for sequence in sequences for part in bbox_parts(bbox_xml(root, sequence), pieces)]
@@ -276,7 +277,7 @@ def plan_scenes(root: Path, subsample: int, options: Options) -> list[ScenePlan]
     return plans
 
 
-@functools.lru_cache(maxsize=4)
+@run_cache(4)
 def crop_windows(root: Path, crop: tuple[int, int] | None) -> dict:
     """channel -> ``(x0, y0, w, h)`` of ``--images crop`` (:mod:`converters.image_crop`); {} without a crop."""
     if crop is None:

@@ -6,7 +6,8 @@ A dataset module provides ``plan_scenes(source, subsample, options) -> [ScenePla
 scene's frames and returns one record per converted frame, and ``scene_tables(source, plan, records, options) ->
 tables``, the scene's rows from the records of all its frames in order; optionally ``prepare(source, plans, options,
 workers)``, called with the scenes this run converts before any of their frames (per-sequence input read once, in
-parallel, and inherited by the forked workers). With ``--skip-bad`` a bad frame is skipped
+parallel, and inherited by the forked workers). What a run reads once is kept in :func:`converters.work.run_cache`
+caches, forgotten before and after each run. With ``--skip-bad`` a bad frame is skipped
 by the dataset module, a bad scene or sequence here (listed with ``"frame": null`` in the report); without it either
 stops the run. ``--shard I/N`` (0 <= I < N) takes every N-th scene of the sorted plan starting at I. With several
 workers a scene's frames are converted in runs of up to ``RUN_FRAMES`` on any worker and its tables on the worker that
@@ -34,7 +35,7 @@ from tqdm import tqdm
 from calibkit.cli_support import UserError, atomic_write_text
 from converters.boxes import warm_up_counting
 from converters.nuscenes_store import FRAGMENTS, Merged, dumps, fragment_done, merge_fragments, write_fragment
-from converters.work import BadInput, FrameBatch, ScenePlan, read_json
+from converters.work import BadInput, FrameBatch, ScenePlan, forget_run_caches, read_json
 
 REPORT = "conversion_report.json"
 RUN_FRAMES = 16         # most frames per unit of work (fewer in small runs); the store does not depend on it
@@ -173,8 +174,12 @@ def _run_parallel(jobs: list, workers: int, size: int, bar) -> None:
 
 def convert(module, source: Path, out: Path, run: RunOptions, options) -> dict | None:
     """Convert ``source`` into ``out``; returns the report when the store was completed, else None."""
-    with frozen_heap():
-        return _convert(module, source, out, run, options)
+    forget_run_caches()
+    try:
+        with frozen_heap():
+            return _convert(module, source, out, run, options)
+    finally:
+        forget_run_caches()
 
 
 @contextlib.contextmanager

@@ -2,13 +2,13 @@
 copied from the source or encoded from pixels (crops, derived hemispheres) as lossless PNG."""
 from __future__ import annotations
 
-import functools
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from calibkit.cli_support import atomic_write_bytes
+from converters.work import run_cache
 
 LIDAR_RECORD = np.dtype([("xyzi", "V16"), ("ring", "<f4")])   # one little-endian float32 (N, 5) row
 
@@ -34,7 +34,7 @@ def resolved(path: Path) -> Path:
     return path.resolve() if path.is_symlink() else resolved_folder(path.parent) / path.name
 
 
-@functools.lru_cache(maxsize=64)
+@run_cache(64)
 def resolved_folder(folder: Path) -> Path:
     return folder.resolve()
 

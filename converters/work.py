@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import collections
+import functools
 import json
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -13,6 +14,24 @@ from calibkit.cli_support import UserError
 
 IMAGE_MODES = ("link", "copy", "crop")
 READ_AHEAD = 2         # frames read ahead of the one being converted
+# What a conversion reads once from its source (calibrations, poses, boxes, ...) and its forked workers inherit;
+# forgotten before and after every run (converters.pipeline), so a source file fixed between two runs of one
+# program (a notebook) is read again.
+RUN_CACHES: list = []
+
+
+def run_cache(maxsize: int):
+    """``functools.lru_cache(maxsize)`` whose entries last one conversion run (:data:`RUN_CACHES`)."""
+    def decorate(function):
+        cached = functools.lru_cache(maxsize=maxsize)(function)
+        RUN_CACHES.append(cached)
+        return cached
+    return decorate
+
+
+def forget_run_caches() -> None:
+    for cache in RUN_CACHES:
+        cache.cache_clear()
 
 
 class BadInput(UserError):
