@@ -163,7 +163,7 @@ def _content_bounds(data: bytes) -> tuple[int, int] | None:
     """Where the root's content starts (after its start tag) and ends (at the file's last end tag), when the file
     starts with the root tag after an optional declaration of a UTF-8 compatible encoding; None otherwise."""
     head = XML_HEAD.match(data)
-    declaration = head["declaration"] or b"" if head else b""
+    declaration = (head["declaration"] or b"") if head else b""
     if head is None or b"encoding" in declaration and not UTF8_COMPATIBLE.search(declaration):
         return None
     tail = data.rfind(b"</")

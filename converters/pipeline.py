@@ -174,25 +174,24 @@ def _run_parallel(jobs: list, workers: int, size: int, bar) -> None:
 
 def convert(module, source: Path, out: Path, run: RunOptions, options) -> dict | None:
     """Convert ``source`` into ``out``; returns the report when the store was completed, else None."""
-    forget_run_caches()
-    try:
-        with frozen_heap():
-            return _convert(module, source, out, run, options)
-    finally:
-        forget_run_caches()
+    with fresh_run():
+        return _convert(module, source, out, run, options)
 
 
 @contextlib.contextmanager
-def frozen_heap():
-    """Keep the objects that exist on entry (modules, then the plan and the per-sequence input once ``gc.freeze``
-    is called again) out of every garbage collection until exit: the collections that the parsing and the table
-    rows trigger then scan only new objects (10 % of a KITTI-360 run otherwise), and forked workers do not touch
-    the pages of the frozen objects."""
+def fresh_run():
+    """A run's process state: the source caches (:func:`converters.work.run_cache`) empty on entry and exit, and the
+    objects that exist on entry (modules, then the plan and the per-sequence input once ``gc.freeze`` is called
+    again) kept out of every garbage collection until exit, so that the collections the parsing and the table rows
+    trigger scan only new objects (10 % of a KITTI-360 run otherwise) and forked workers do not touch the pages of
+    the frozen objects."""
+    forget_run_caches()
     gc.freeze()
     try:
         yield
     finally:
         gc.unfreeze()
+        forget_run_caches()
 
 
 def _convert(module, source: Path, out: Path, run: RunOptions, options) -> dict | None:
