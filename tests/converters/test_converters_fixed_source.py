@@ -3,18 +3,10 @@ reads the fixed file, not what the first run kept of it."""
 from __future__ import annotations
 
 import shutil
-from pathlib import Path
 
-from test_converters_reliability import snapshot
+from test_converters_reliability import store_snapshot
 
 from converters.cli import main as convertkit
-
-RUN_RECORDS = (".fragments", ".plan.json", "conversion_report.json")
-
-
-def store_files(store: Path) -> dict:
-    return {k: v for k, v in snapshot(store).items() if not k.startswith(RUN_RECORDS)}
-
 
 def test_kitti360_box_xml_fixed_between_runs(kitti360_replica, kitti360_store, tmp_path, capsys):
     root = tmp_path / "source"
@@ -26,7 +18,7 @@ def test_kitti360_box_xml_fixed_between_runs(kitti360_replica, kitti360_store, t
     assert str(xml) in capsys.readouterr().err
     xml.write_bytes(good)
     assert convertkit(["kitti360", str(root), str(tmp_path / "second"), "--quiet"]) == 0
-    assert store_files(tmp_path / "second") == store_files(kitti360_store)
+    assert store_snapshot(tmp_path / "second") == store_snapshot(kitti360_store)
 
 
 def test_kitti360_poses_fixed_between_runs(kitti360_replica, kitti360_store, tmp_path, capsys):
@@ -39,7 +31,7 @@ def test_kitti360_poses_fixed_between_runs(kitti360_replica, kitti360_store, tmp
     assert str(poses) in capsys.readouterr().err
     poses.write_text(good)
     assert convertkit(["kitti360", str(root), str(tmp_path / "second"), "--quiet"]) == 0
-    assert store_files(tmp_path / "second") == store_files(kitti360_store)
+    assert store_snapshot(tmp_path / "second") == store_snapshot(kitti360_store)
 
 
 def test_fisheye3dod_metadata_fixed_between_runs(fisheye3dod_replica, tmp_path, capsys):
@@ -53,4 +45,4 @@ def test_fisheye3dod_metadata_fixed_between_runs(fisheye3dod_replica, tmp_path, 
     assert str(metadata) in capsys.readouterr().err
     metadata.write_text(good)
     assert convertkit(["fisheye3dod", str(root), str(tmp_path / "second"), "--quiet"]) == 0
-    assert store_files(tmp_path / "second") == store_files(tmp_path / "reference")
+    assert store_snapshot(tmp_path / "second") == store_snapshot(tmp_path / "reference")

@@ -30,6 +30,14 @@ def snapshot(root: Path, follow_links: bool = True) -> dict[str, str]:
     return out
 
 
+RUN_RECORDS = (".fragments", ".plan.json", "conversion_report.json")   # the run's own files (they name skipped input)
+
+
+def store_snapshot(root: Path) -> dict[str, str]:
+    """:func:`snapshot` of a store without the run's own records (scene fragments, plan, report)."""
+    return {k: v for k, v in snapshot(root).items() if not k.startswith(RUN_RECORDS)}
+
+
 def metadata(root: Path) -> dict[str, tuple]:
     return {str(p.relative_to(root)): (p.stat().st_size, p.stat().st_mtime_ns, p.stat().st_mode)
             for p in sorted(root.rglob("*"))}

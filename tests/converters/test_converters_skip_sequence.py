@@ -8,14 +8,13 @@ import shutil
 from pathlib import Path
 
 import pytest
-from test_converters_reliability import snapshot
+from test_converters_reliability import snapshot, store_snapshot
 
 import converters.kitti360
 from converters.cli import main as convertkit
 
 GOOD, BAD = "2013_05_28_drive_0000_sync", "2013_05_28_drive_0002_sync"
 VERSION = "v1.0-kitti360"
-RUN_RECORDS = (".fragments", ".plan.json", "conversion_report.json")   # name the skipped scenes too
 
 
 def two_sequences(replica: Path, root: Path) -> Path:
@@ -57,8 +56,7 @@ def test_skip_bad_skips_the_sequence_and_keeps_the_rest_exact(damage, workers, k
         [("kitti360-0002-0000000000-0000000001", None), ("kitti360-0002-0000000002-0000000003", None)]
     assert all(str(path) in s["error"] for s in report["skipped"])
     # the good sequence converts exactly as it does alone (tables byte for byte, images by content)
-    assert {k: v for k, v in snapshot(out).items() if not k.startswith(RUN_RECORDS)} == \
-        {k: v for k, v in snapshot(kitti360_store).items() if not k.startswith(RUN_RECORDS)}
+    assert store_snapshot(out) == store_snapshot(kitti360_store)
     assert convertkit(["check", str(out)]) == 0
 
 

@@ -6,14 +6,13 @@ import shutil
 from pathlib import Path
 
 import pytest
-from test_converters_reliability import snapshot
+from test_converters_reliability import store_snapshot
 
 import converters.kitti360
 from converters import kitti360_source
 from converters.cli import main as convertkit
 
 SEQUENCE = "2013_05_28_drive_0000_sync"
-RUN_RECORDS = (".fragments", ".plan.json", "conversion_report.json")
 COMMENT = "<!--\n" + "\n".join(f"<object{i}>" for i in range(400)) + "\n-->\n"
 
 
@@ -34,35 +33,35 @@ def small_parts(monkeypatch):
     monkeypatch.setattr(kitti360_source, "MIN_PART_BYTES", 2000)
 
 
-def test_parts_give_the_store_of_one_process(kitti360_replica, kitti360_store, tmp_path, small_parts, monkeypatch):
+@pytest.fixture
+def whole_reads(monkeypatch) -> list:
+    """The (root, sequence) of every whole-file box read in this process (the parts are read in workers)."""
+    reads = []
+    read_sequence_boxes = converters.kitti360.read_sequence_boxes
+    monkeypatch.setattr(converters.kitti360, "read_sequence_boxes",
+                        lambda *args: reads.append(args) or read_sequence_boxes(*args))
+    return reads
+
+
+def test_parts_give_the_store_of_one_process(kitti360_replica, kitti360_store, tmp_path, small_parts, whole_reads):
     root = tmp_path / "source"
     path = source_with(kitti360_replica, root)
     assert len(kitti360_source.bbox_parts(path, 2)) == 2
-    whole_reads = []
-    read_sequence_boxes = converters.kitti360.read_sequence_boxes
-    monkeypatch.setattr(converters.kitti360, "read_sequence_boxes",
-                        lambda *args: whole_reads.append(args) or read_sequence_boxes(*args))
     assert convertkit(["kitti360", str(root), str(tmp_path / "store"), "--quiet", "--workers", "2"]) == 0
     assert whole_reads == []
-    assert {k: v for k, v in snapshot(tmp_path / "store").items() if not k.startswith(RUN_RECORDS)} == \
-        {k: v for k, v in snapshot(kitti360_store).items() if not k.startswith(RUN_RECORDS)}
+    assert store_snapshot(tmp_path / "store") == store_snapshot(kitti360_store)
 
 
 def test_a_part_that_does_not_read_is_read_whole(kitti360_replica, kitti360_store, tmp_path, small_parts,
-                                                 monkeypatch):
+                                                 whole_reads):
     """A comment whose lines start with element tags draws a cut inside it; the file itself is valid."""
     root = tmp_path / "source"
     path = source_with(kitti360_replica, root, COMMENT)
     parts = kitti360_source.bbox_parts(path, 2)
     assert path.read_bytes()[parts[1][0]:].startswith(b"<object") and parts[1][0] > path.read_text().index(COMMENT)
-    whole_reads = []
-    read_sequence_boxes = converters.kitti360.read_sequence_boxes
-    monkeypatch.setattr(converters.kitti360, "read_sequence_boxes",
-                        lambda *args: whole_reads.append(args) or read_sequence_boxes(*args))
     assert convertkit(["kitti360", str(root), str(tmp_path / "store"), "--quiet", "--workers", "2"]) == 0
     assert whole_reads == [(root, SEQUENCE)]
-    assert {k: v for k, v in snapshot(tmp_path / "store").items() if not k.startswith(RUN_RECORDS)} == \
-        {k: v for k, v in snapshot(kitti360_store).items() if not k.startswith(RUN_RECORDS)}
+    assert store_snapshot(tmp_path / "store") == store_snapshot(kitti360_store)
 
 
 def test_a_corrupt_xml_read_in_parts_gives_the_message_of_one_process(kitti360_replica, tmp_path, small_parts,
