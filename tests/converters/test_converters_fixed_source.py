@@ -8,6 +8,7 @@ from test_converters_reliability import store_snapshot
 
 from converters.cli import main as convertkit
 
+
 def test_kitti360_box_xml_fixed_between_runs(kitti360_replica, kitti360_store, tmp_path, capsys):
     root = tmp_path / "source"
     shutil.copytree(kitti360_replica, root)
