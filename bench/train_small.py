@@ -2,7 +2,7 @@
 way on the same cropped KITTI-360 replica, with the camera stream's health measured in every run.
 
     python bench/train_small.py [--models centerpoint ga_hf_c bevfusion dap_bevdet bevdet] [--seeds 3]
-        [--steps 400] [--recipe camera|paper] [--jobs 2] [--data STORE] [--out bench-output/train_small]
+        [--steps 400] [--recipe camera|camera-aux|paper] [--jobs 2] [--data STORE] [--out bench-output/train_small]
 
 Without ``--data`` it synthesises a KITTI-360 replica (160 frames at half scale, seed 0: one 80-frame scene for
 training, one for validation) and converts it with the paper's crop (704x256 at full scale = 352x128 here) into
@@ -10,8 +10,9 @@ OUT/store, reused by later runs. Every model gets the same number of steps, ``2 
 trained BEVFusion's way, in two stages, ``--steps`` from the first-stage CenterPoint run of the same seed
 (``--init-from``, trained ``--steps`` first); the reported CenterPoint continues that run for ``--steps`` more; the
 camera-only models train ``2 x --steps`` from scratch. ``--recipe camera`` adds the camera-stream recipe of
-``RECIPES`` (LiDAR depth supervision, the frustum's own z range) to every model with a camera; ``paper`` trains as
-the paper's configs do. Runs go ``--jobs`` at a time, one thread each; a finished run (``OUT/runs/NAME-seedK/result.json``) is read back instead of trained again, so an
+``RECIPES`` (LiDAR depth supervision, the frustum's own z range) to every model with a camera; ``camera-aux`` also
+adds the camera-only detection loss (LiDAR BEV zeroed) to the fusion models; ``paper`` trains as the paper's configs
+do. Runs go ``--jobs`` at a time, one thread each; a finished run (``OUT/runs/NAME-seedK/result.json``) is read back instead of trained again, so an
 interrupted benchmark resumes.
 
 Per run: mAP, NDS, NDS_-v (``NDS_3``), per-sector NDS, the depth diagnostics (:mod:`fusion.diagnostics`) and, for
@@ -37,6 +38,8 @@ RECIPES = {
     "paper": {"config": {}, "options": {}},
     "camera": {"config": {"depth_loss_weight": 1.0, "frustum_z": (-10.0, 10.0)},
                "options": {}},
+    "camera-aux": {"config": {"depth_loss_weight": 1.0, "frustum_z": (-10.0, 10.0), "camera_only_loss_weight": 1.0},
+                   "options": {}},
 }
 REPORTED = ("mAP", "NDS", "NDS_3", "AP car", "NDS Right", "NDS Front", "NDS Left", "NDS Back", "camera/depth_error",
             "camera/depth_error_constant", "camera/depth_error_ratio", "camera/depth_entropy", "camera/outside_mass",

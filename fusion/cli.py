@@ -73,6 +73,9 @@ def _parser() -> ArgumentParser:
                         help="z slab (ego, metres) of lifted camera points (config camera.frustum_z)")
     recipe.add_argument("--depth-loss-weight", type=float,
                         help="weight of the LiDAR depth supervision (config camera.depth_loss_weight; 0 = off)")
+    recipe.add_argument("--camera-only-loss-weight", type=float,
+                        help="weight of the detection loss of a pass with the LiDAR BEV zeroed (fusion models; "
+                             "config camera.camera_only_loss_weight; 0 = off)")
     recipe.add_argument("--image-weights", metavar="FILE",
                         help="local torchvision ResNet-50 state dict for the image backbone (config camera.weights)")
 
@@ -135,11 +138,13 @@ def resolve_config(args) -> DetectorConfig:
 
 
 def recipe_config(config: DetectorConfig, args) -> DetectorConfig:
-    """``config`` with the camera fields set by ``--frustum-z``, ``--depth-loss-weight`` and ``--image-weights``."""
+    """``config`` with the camera fields set by ``--frustum-z``, ``--depth-loss-weight``, ``--camera-only-loss-weight``
+    and ``--image-weights``."""
     import dataclasses
 
     changes = {key: value for key, value in (("frustum_z", args.frustum_z),
                                              ("depth_loss_weight", args.depth_loss_weight),
+                                             ("camera_only_loss_weight", args.camera_only_loss_weight),
                                              ("weights", args.image_weights)) if value is not None}
     if not changes:
         return config

@@ -19,7 +19,8 @@ class CameraConfig:
     ``frustum_z`` is the ``(z0, z1)`` slab (ego frame, metres) of lifted camera points kept by the splat, ``()`` for
     the BEV grid's LiDAR slab (BEVFusion gives its frustum its own, wider range); ``depth_loss_weight`` > 0 adds
     BEVDepth-style supervision of the depth distribution by LiDAR points seen through each pixel's ray (0 = off,
-    as in the paper)."""
+    as in the paper); ``camera_only_loss_weight`` > 0 (fusion models) adds the detection loss of a second pass with
+    the LiDAR BEV zeroed, through the same fuser, decoder and head (0 = off, as in the paper)."""
 
     input_size: tuple[int, int]
     num_cameras: int = 2
@@ -37,6 +38,7 @@ class CameraConfig:
     weights: str | None = None
     frustum_z: tuple[float, ...] = ()
     depth_loss_weight: float = 0.0
+    camera_only_loss_weight: float = 0.0
 
     def z_slab(self, bev: "BEVConfig") -> tuple[float, float]:
         """``(z0, z1)`` of the lifted points the splat keeps."""

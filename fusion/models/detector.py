@@ -14,6 +14,7 @@ difference of the metrics with and without it.
 """
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 
 import torch
@@ -121,8 +122,11 @@ class Detector(nn.Module):
         """Camera BEV ``[B, C, *grid]`` on the view transform's grid (polar or Cartesian)."""
         return self.camera_stream(batch).bev
 
-    def bev_features(self, batch: Batch, camera_stream: CameraStream | None = None) -> torch.Tensor:
-        """Decoded Cartesian BEV ``[B, C, ny, nx]`` for the head (``camera_stream``: one already computed)."""
+    def stream_bevs(self, batch: Batch, camera_stream: CameraStream | None = None) \
+            -> tuple[torch.Tensor | None, torch.Tensor | None]:
+        """The camera BEV (warped to Cartesian unless decoded in polar) and the LiDAR BEV ``[B, C, ny, nx]`` as they
+        enter the fuser, ``ablate`` applied; None for a stream the model lacks (``camera_stream``: one already
+        computed)."""
         if self.ablate not in (None, *STREAMS):
             raise ValueError(f"ablate must be one of {', '.join(STREAMS)} or None, not {self.ablate!r}")
         camera = lidar = None
@@ -136,6 +140,10 @@ class Detector(nn.Module):
             lidar = self.lidar_encoder(batch.points, batch.point_batch, batch.batch_size)
             if self.ablate == "lidar":
                 lidar = torch.zeros_like(lidar)
+        return camera, lidar
+
+    def decode(self, camera: torch.Tensor | None, lidar: torch.Tensor | None) -> torch.Tensor:
+        """Fuse the stream BEVs of :meth:`stream_bevs` and decode them: Cartesian BEV ``[B, C, ny, nx]``."""
         if camera is not None and lidar is not None:
             x = self.fuser(camera, lidar)
         else:
@@ -146,17 +154,33 @@ class Detector(nn.Module):
         x = torch.cat([x[..., -pad:], x, x[..., :pad]], dim=-1)
         return self.warp(self.neck(self.decoder(x))[..., pad:-pad])
 
+    def bev_features(self, batch: Batch, camera_stream: CameraStream | None = None) -> torch.Tensor:
+        """Decoded Cartesian BEV ``[B, C, ny, nx]`` for the head (``camera_stream``: one already computed)."""
+        return self.decode(*self.stream_bevs(batch, camera_stream))
+
     def spatial_attention(self) -> torch.Tensor | None:
         """DA-WCM's last spatial map ``M_s`` ``[B, 1, ny, nx]``, or None for models without it."""
         correction = getattr(self.fuser, "correction", None)
         return getattr(correction, "spatial_map", None)
 
     def loss(self, batch: Batch) -> dict[str, torch.Tensor]:
-        weight = self.config.camera.depth_loss_weight if self.config.camera is not None else 0.0
-        stream = self.camera_stream(batch) if weight > 0 else None
-        losses = self.head.loss(self.head(self.bev_features(batch, stream)), batch.boxes, batch.labels)
-        if stream is not None:
-            losses["depth"] = weight * self.depth_loss(batch, stream.depth_logits)
+        """Head losses; ``depth`` with ``camera.depth_loss_weight``; ``camera_only`` with
+        ``camera.camera_only_loss_weight``: the head loss of a pass with the LiDAR BEV zeroed, whose fuser, decoder
+        and head normalise with their running BN statistics (as at test time with the LiDAR ablated) and leave
+        them unchanged."""
+        camera_config = self.config.camera
+        depth_weight = camera_config.depth_loss_weight if camera_config is not None else 0.0
+        camera_only_weight = camera_config.camera_only_loss_weight if self.fuser is not None else 0.0
+        stream = self.camera_stream(batch) if depth_weight > 0 or camera_only_weight > 0 else None
+        camera, lidar = self.stream_bevs(batch, stream)
+        losses = self.head.loss(self.head(self.decode(camera, lidar)), batch.boxes, batch.labels)
+        if camera_only_weight > 0:
+            with running_batch_norm(self.fuser, self.decoder, self.neck, self.head):
+                camera_only = self.head.loss(self.head(self.decode(camera, torch.zeros_like(lidar))), batch.boxes,
+                                             batch.labels)
+            losses["camera_only"] = camera_only_weight * sum(camera_only.values())
+        if depth_weight > 0:
+            losses["depth"] = depth_weight * self.depth_loss(batch, stream.depth_logits)
         losses["total"] = sum(losses.values())
         return losses
 
@@ -183,6 +207,21 @@ class Detector(nn.Module):
 
     def forward(self, batch: Batch):
         return self.loss(batch) if self.training else self.predict(batch)
+
+
+@contextlib.contextmanager
+def running_batch_norm(*modules: nn.Module):
+    """Inside the block the BN layers of ``modules`` normalise with their running statistics and do not update
+    them (their affine weights still train)."""
+    norms = [m for module in modules for m in module.modules() if isinstance(m, nn.modules.batchnorm._BatchNorm)]
+    modes = [norm.training for norm in norms]
+    for norm in norms:
+        norm.eval()
+    try:
+        yield
+    finally:
+        for norm, mode in zip(norms, modes):
+            norm.train(mode)
 
 
 def count_parameters(model: nn.Module) -> int:

@@ -169,6 +169,55 @@ def test_camera_ablation_equals_a_hand_zeroed_camera_bev():
                for a, c in zip(ablated, full))
 
 
+def batch_norm_state(model):
+    return {name: tensor.clone() for name, tensor in model.state_dict().items()
+            if name.endswith(("running_mean", "running_var", "num_batches_tracked"))}
+
+
+def test_camera_only_loss_is_the_lidar_ablated_head_loss_and_keeps_bn_statistics():
+    """``camera_only`` equals the weighted head loss of the same model with the LiDAR BEV zeroed and eval-mode BN
+    after the streams (their running statistics as the full pass left them); the running BN statistics end as after
+    a pass without it; the other losses are unchanged."""
+    base = build_config("ga_hf_c", "kitti360", "tiny")
+    batch = synthetic_batch(base, batch_size=2)
+    torch.manual_seed(0)
+    plain = Detector(base).train()
+    initial = {k: v.clone() for k, v in plain.state_dict().items()}
+    plain_losses = plain.loss(batch)
+    plain_statistics = batch_norm_state(plain)
+    weighted = Detector(replace_camera(base, camera_only_loss_weight=0.5)).train()
+    weighted.load_state_dict(initial)
+    losses = weighted.loss(batch)
+    for key, value in plain_losses.items():
+        if key != "total":
+            torch.testing.assert_close(losses[key], value)
+    torch.testing.assert_close(losses["total"], plain_losses["total"] + losses["camera_only"])
+    for name, tensor in batch_norm_state(weighted).items():
+        torch.testing.assert_close(tensor, plain_statistics[name], msg=name)
+    by_hand = Detector(base).train()
+    by_hand.load_state_dict(initial)
+    by_hand.loss(batch)  # the full pass moves the running statistics the camera-only pass then uses
+    for part in (by_hand.fuser, by_hand.decoder, by_hand.neck, by_hand.head):
+        for module in part.modules():
+            if isinstance(module, torch.nn.BatchNorm2d):
+                module.eval()
+    by_hand.ablate = "lidar"
+    expected = {k: v for k, v in by_hand.loss(batch).items() if k != "total"}
+    assert losses["camera_only"].item() > 0
+    torch.testing.assert_close(losses["camera_only"], 0.5 * sum(expected.values()))
+
+
+def test_camera_only_loss_reaches_the_image_backbone_and_not_the_lidar_encoder():
+    """The camera-only term's gradient reaches the image backbone, and not the LiDAR encoder whose BEV it zeroes."""
+    config = replace_camera(build_config("ga_hf_c", "kitti360", "tiny"), camera_only_loss_weight=1.0)
+    torch.manual_seed(0)
+    model = Detector(config).train()
+    model.loss(synthetic_batch(config, batch_size=2))["camera_only"].backward()
+    image_gradient = sum(p.grad.abs().sum() for p in model.image_backbone.parameters() if p.grad is not None)
+    lidar_gradient = sum(p.grad.abs().sum() for p in model.lidar_encoder.parameters() if p.grad is not None)
+    assert image_gradient > 0 and lidar_gradient == 0
+
+
 @pytest.fixture(scope="module")
 def toy_run(tmp_path_factory):
     """A tiny GA-HF and CenterPoint trained 3 steps each on a 4-frame toy store through ``fusionkit train``."""
