@@ -182,14 +182,11 @@ def image_crop(record: dict | None, where: str):
 
 
 def calibkit_camera(camera_model: dict, where: str):
-    """A calibkit camera from a ``camera_model`` record in either accepted form."""
+    """A calibkit camera from a ``camera_model`` record in either accepted form (:mod:`calibkit.store_camera`)."""
     import calibkit
+    from calibkit.store_camera import store_camera
 
-    document = camera_model
-    if "model" not in document and "type" in document:
-        document = {"model": document["type"], "width": document.get("width"), "height": document.get("height"),
-                    "parameters": {k: v for k, v in document.items() if k not in ("type", "width", "height")}}
     try:
-        return calibkit.camera_from_dict(document)
+        return store_camera(camera_model)[0]
     except calibkit.CalibrationError as error:
         raise StoreError(f"{where}: field 'camera_model': {error}") from None
