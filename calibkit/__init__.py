@@ -11,3 +11,7 @@ from calibkit.rig import RigCamera, default_rig
 __all__ = ["CalibrationError", "CameraModel", "MEI", "OCam", "KannalaBrandt", "DoubleSphere", "EUCM", "Pinhole",
            "MODELS", "load_camera", "save_camera", "camera_from_dict", "ray_table", "RayTable", "default_rig",
            "RigCamera"]
+
+from calibkit.cli_support import toolkit_version as _toolkit_version
+
+__version__ = _toolkit_version()

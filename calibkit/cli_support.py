@@ -66,8 +66,24 @@ def check_writable_folder(folder: str | os.PathLike, what: str) -> None:
         raise UserError(f"{folder}: cannot write the {what} ({error.strerror})") from None
 
 
+def toolkit_version() -> str:
+    """The installed ga-hf-toolkit version (``0+unknown`` when run from a source tree that is not installed)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("ga-hf-toolkit")
+    except PackageNotFoundError:
+        return "0+unknown"
+
+
 class ArgumentParser(argparse.ArgumentParser):
-    """argparse parser whose usage errors exit with code 2 and one line of text (no usage dump)."""
+    """argparse parser whose usage errors exit with code 2 and one line of text (no usage dump); a top-level
+    parser (``prog`` without a space) has ``--version``."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        if " " not in self.prog:
+            self.add_argument("--version", action="version", version=f"{self.prog} {toolkit_version()}")
 
     def error(self, message: str):  # noqa: D401 - argparse API
         self.exit(2, f"{self.prog}: error: {message}\n")

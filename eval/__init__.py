@@ -30,4 +30,7 @@ __all__ = [
     "load_submission",
     "preset",
 ]
-__version__ = "0.1.0"
+
+from calibkit.cli_support import toolkit_version as _toolkit_version
+
+__version__ = _toolkit_version()

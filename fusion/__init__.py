@@ -4,3 +4,7 @@ Frame conventions (stated once, in :mod:`fusion.geometry.grids`): the ego frame 
 BEV tensors are ``[B, C, ny, nx]`` (rows = y, columns = x); polar BEV tensors are ``[B, C, Nrho, Nphi]`` (rows =
 radius, columns = azimuth, phi = atan2(y, x) in [-pi, pi)).
 """
+
+from calibkit.cli_support import toolkit_version as _toolkit_version
+
+__version__ = _toolkit_version()
