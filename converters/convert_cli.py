@@ -7,23 +7,13 @@ FILE``. A source file that is a symbolic link leading outside the dataset root i
 """
 from __future__ import annotations
 
-import importlib
 from pathlib import Path
 
-from calibkit.cli_support import UserError
-from converters.image_crop import parse_size
-from converters.pipeline import RunOptions, convert, parse_shard
-from converters.work import IMAGE_MODES, Options
-
-# dataset -> (module with plan_scenes/convert_scene/Options, default version)
-CONVERTERS = {"kitti360": ("converters.kitti360", "v1.0-kitti360"),
-              "fisheye3dod": ("converters.fisheye3dod", "v1.0-fisheye3dod"),
-              "dur360bev": ("converters.dur360bev", "v1.0-dur360bev")}
-WITH_CALIBRATION = ("dur360bev",)
+from converters.api import CONVERTERS, WITH_CALIBRATION, convert
 
 
 def register(subparsers) -> None:
-    for dataset, (module_name, version) in CONVERTERS.items():
+    for dataset, (_, version) in CONVERTERS.items():
         parser = subparsers.add_parser(dataset, help=f"convert {dataset} into a nuScenes v1.0 store",
                                        description=__doc__.splitlines()[0])
         parser.add_argument("source", type=Path, help="dataset root (read only)")
@@ -47,26 +37,12 @@ def register(subparsers) -> None:
             parser.add_argument("--calibration", type=Path, metavar="FILE",
                                 help="fitted camera calibration (any calibkit format) for both hemispheres; default: "
                                      "the ideal 203 deg equidistant OCam model of the official code")
-        parser.set_defaults(func=run, module=module_name)
+        parser.set_defaults(func=run, dataset=dataset)
 
 
 def run(args) -> int:
-    if args.subsample < 1:
-        raise UserError(f"--subsample: expected a positive integer, got {args.subsample}")
-    if args.workers < 1:
-        raise UserError(f"--workers: expected a positive integer, got {args.workers}")
-    if not args.version or "/" in args.version or args.version.startswith("."):
-        raise UserError(f"--version: expected a folder name, got {args.version!r}")
-    module = importlib.import_module(args.module)
-    calibration = getattr(args, "calibration", None)
-    if calibration is not None and not calibration.is_file():
-        raise UserError(f"--calibration: {calibration}: no such file")
-    mode, *size = args.images
-    if mode not in IMAGE_MODES or len(size) != (mode == "crop"):
-        raise UserError(f"--images: expected link, copy or crop WxH, got {' '.join(args.images)!r}")
-    options = Options(images=mode, crop=parse_size(size[0]) if size else None, skip_bad=args.skip_bad,
-                      calibration=calibration.resolve() if calibration else None,
-                      follow_symlinks=args.follow_symlinks)
-    convert(module, args.source, args.out, RunOptions(args.version, args.subsample, args.workers,
-                                                      parse_shard(args.shard), args.resume, not args.quiet), options)
+    convert(args.dataset, args.source, args.out, version=args.version, subsample=args.subsample,
+            images=" ".join(args.images), workers=args.workers, shard=args.shard, resume=args.resume,
+            skip_bad=args.skip_bad, follow_symlinks=args.follow_symlinks, calibration=getattr(args, "calibration", None),
+            progress=not args.quiet)
     return 0

@@ -253,12 +253,16 @@ def dataset_name(folder: Path) -> str:
     return folder.name.split("-", 1)[1] if "-" in folder.name else folder.name
 
 
-def run(args) -> int:
-    if args.sweeps < 0:
-        raise UserError(f"--sweeps: expected a count >= 0, got {args.sweeps}")
-    folder = version_folder(args.store, args.version)
+def write_infos(store: Path, layout: str, sweeps: int, version: str | None, out: Path | None) \
+        -> dict[str, tuple[Path, int]]:
+    """Write the info files of every split of a checked store: ``{split: (path, samples)}``."""
+    if layout not in FORMATS:
+        raise UserError(f"--format: expected one of {', '.join(FORMATS)}, got {layout!r}")
+    if sweeps < 0:
+        raise UserError(f"--sweeps: expected a count >= 0, got {sweeps}")
+    folder = version_folder(store, version)
     t = load_tables(folder)
-    checker = Checker(args.store, folder, t)
+    checker = Checker(store, folder, t)
     checker.run()
     if checker.problems:
         raise UserError(f"{checker.problems[0]} ({len(checker.problems)} problem(s); see convertkit check)")
@@ -268,20 +272,26 @@ def run(args) -> int:
         raise UserError(f"{folder / 'splits.json'}: unreadable ({error})") from None
     classes = [c["name"] for c in t["category"]]
     index = StoreIndex(t)
-    out = args.out or args.store
+    written = {}
     for split, names in sorted(splits.items()):
-        samples = index.samples(set(names), args.sweeps)
-        if args.format == "mmdet3d":
+        samples = index.samples(set(names), sweeps)
+        if layout == "mmdet3d":
             document = {"metainfo": {"categories": {name: k for k, name in enumerate(classes)},
                                      "dataset": dataset_name(folder), "version": folder.name, "split": split,
                                      "info_version": "1.1"},
                         "data_list": [v1_info(k, frames, classes) for k, frames in enumerate(samples)]}
             count = len(document["data_list"])
         else:
-            document = {"infos": [v0_info(frames, str(args.store)) for frames in samples],
+            document = {"infos": [v0_info(frames, str(store)) for frames in samples],
                         "metadata": {"version": folder.name}}
             count = len(document["infos"])
-        path = out / f"{folder.name}_infos_{split}.pkl"
+        path = (out or store) / f"{folder.name}_infos_{split}.pkl"
         atomic_write_bytes(path, pickle.dumps(document, protocol=4))
+        written[split] = (path, count)
+    return written
+
+
+def run(args) -> int:
+    for path, count in write_infos(args.store, args.format, args.sweeps, args.version, args.out).values():
         print(f"{path}: {count} samples")
     return 0

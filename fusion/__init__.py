@@ -6,5 +6,8 @@ radius, columns = azimuth, phi = atan2(y, x) in [-pi, pi)).
 """
 
 from calibkit.cli_support import toolkit_version as _toolkit_version
+from fusion.api import Predictions, TrainResult, detector_config, predict, train
+
+__all__ = ["Predictions", "TrainResult", "detector_config", "predict", "train"]
 
 __version__ = _toolkit_version()

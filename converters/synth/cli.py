@@ -1,11 +1,8 @@
 """``convertkit synth kitti360|dur360bev|fisheye3dod OUT --frames N --seed S [--scale F] [--motion-distortion]``."""
 from __future__ import annotations
 
-import importlib
 from pathlib import Path
 
-from calibkit.cli_support import UserError
-from converters.synth.output import staging_folder
 
 
 # dataset -> module with ``write(root, n_frames, seed, scale, progress)``
@@ -32,16 +29,8 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    if not 1 <= args.frames <= MAX_FRAMES:
-        raise UserError(f"--frames: expected 1..{MAX_FRAMES}, got {args.frames}")
-    if not 0.05 <= args.scale <= 1.0:
-        raise UserError(f"--scale: expected a factor in [0.05, 1], got {args.scale}")
-    if args.seed < 0:
-        raise UserError(f"--seed: expected a non-negative integer, got {args.seed}")
-    if args.motion_distortion and args.dataset != "kitti360":
-        raise UserError("--motion-distortion: only for kitti360")
-    options = {"motion_distortion": True} if args.motion_distortion else {}
-    writer = importlib.import_module(WRITERS[args.dataset])
-    with staging_folder(args.out) as root:
-        writer.write(root, args.frames, args.seed, args.scale, progress=not args.quiet, **options)
+    from converters.api import synthesize
+
+    synthesize(args.dataset, args.out, frames=args.frames, seed=args.seed, scale=args.scale,
+               motion_distortion=args.motion_distortion, progress=not args.quiet)
     return 0

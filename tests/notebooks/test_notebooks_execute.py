@@ -63,7 +63,7 @@ def test_calibration_notebook(tmp_path):
 
 def test_conversion_notebook(tmp_path):
     results = execute("02_conversion", tmp_path)
-    assert results["check_exit_code"] == 0
+    assert results["check_problems"] == []
     assert results["tables"]["sample"] == results["simulated_frames"] == 6
     assert 0 < results["boxes_in_sample"] <= results["simulated_boxes_in_frame"]
     assert results["max_centre_error_m"] < 1e-3  # store + reader reproduce the simulator's box centres
