@@ -10,27 +10,28 @@ name-keyed rules are configuration (``nan_metrics``, ``yaw_periods``, ``bike_rac
 and GT boxes are in the global frame (nuScenes convention); sector azimuths are measured in the ego frame
 (x forward, y left, z up).  JSON outputs write NaN as ``null``.
 """
-from eval.api import evaluate, load_ground_truth, load_submission
-from eval.config import EvalConfig, load_config
-from eval.errors import EvalInputError
-from eval.metrics import EvaluationResult
-from eval.presets import PRESET_NAMES, preset
-from eval.subsets import RangeBands, Sectors
+import importlib
 
-__all__ = [
-    "EvalConfig",
-    "EvalInputError",
-    "EvaluationResult",
-    "PRESET_NAMES",
-    "RangeBands",
-    "Sectors",
-    "evaluate",
-    "load_config",
-    "load_ground_truth",
-    "load_submission",
-    "preset",
-]
+# public name -> defining module; imported on first use, so that ``import eval.devkit_bridge`` (run in the devkit's
+# numpy<2 environment) and the command-line start-up load only what they need
+_EXPORTS = {"evaluate": "eval.api", "load_ground_truth": "eval.api", "load_submission": "eval.api",
+            "EvalConfig": "eval.config", "load_config": "eval.config", "EvalInputError": "eval.errors",
+            "EvaluationResult": "eval.metrics", "PRESET_NAMES": "eval.presets", "preset": "eval.presets",
+            "RangeBands": "eval.subsets", "Sectors": "eval.subsets"}
+__all__ = sorted(_EXPORTS)
 
-from calibkit.cli_support import toolkit_version as _toolkit_version
 
-__version__ = _toolkit_version()
+def __getattr__(name: str):
+    if name == "__version__":
+        from calibkit.cli_support import toolkit_version
+
+        return toolkit_version()
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'eval' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_EXPORTS[name]), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted([*globals(), *_EXPORTS, "__version__"])

@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import json
 import math
+from collections import Counter
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import yaml
 from converters_store import devkit_verdict, ground_truth_submission, present_classes, records_of, to_sensor
 from converters_store import tables as read_tables
+from devkit_oracle import run_oracle
 from pyquaternion import Quaternion
 
 import calibkit
@@ -206,3 +209,24 @@ def test_stored_camera_model_projects_like_kitti360scripts(kitti360_replica, kit
         inside = front & (uv[:, 0] >= 0) & (uv[:, 0] < camera.width) & (uv[:, 1] >= 0) & (uv[:, 1] < camera.height)
         landed += int(inside.sum())
     assert landed > 10
+
+
+def test_the_devkit_bridge_lets_the_stock_devkit_render_and_read_a_custom_split(kitti360_store, tmp_path):
+    """Without ``eval.devkit_bridge`` the stock devkit fails on the store (KeyError on a class name when rendering,
+    ValueError for the custom split in ``load_gt``); with it, it renders and reads the split's boxes, which are the
+    store's own annotations of that split, class by class."""
+    answer = run_oracle(Path(__file__).parent / "oracle" / "devkit_bridge_check.py",
+                        {"dataroot": str(kitti360_store), "version": VERSION, "split": "kitti360_val",
+                         "out": str(tmp_path)})
+    assert answer["stock_render_error"].startswith("KeyError") and "kitti360_val" in answer["stock_load_gt_error"]
+    t = read_tables(kitti360_store, VERSION)
+    categories = {c["token"]: c["name"] for c in t["category"]}
+    instance_class = {i["token"]: categories[i["category_token"]] for i in t["instance"]}
+    scenes = {s["token"] for s in t["scene"] if s["name"] in t["splits"]["kitti360_val"]}
+    samples = {s["token"] for s in t["sample"] if s["scene_token"] in scenes}
+    expected = Counter(instance_class[a["instance_token"]] for a in t["sample_annotation"] if a["sample_token"] in samples)
+    assert answer["ground_truth"] == dict(expected) and sum(expected.values()) > 0
+    assert answer["classes"] == [c["name"] for c in t["category"]]
+    for path in answer["rendered"]:
+        image = cv2.imread(path)
+        assert image is not None and image.std() > 10, path

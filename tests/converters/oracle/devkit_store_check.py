@@ -1,21 +1,24 @@
 """Oracle: the stock nuscenes-devkit 1.2.0 loads a converted store and runs DetectionEval on it (.venv-oracle only).
 
 Input: {"dataroot", "version", "split", "classes", "attributes", "config": detection config dict, "submission"}.
-The class and attribute vocabularies are swapped in place in the devkit's constant lists, and GT categories map to
-classes by name (the store's category names are the class names).
+The store's classes and attributes are registered with the devkit by the project's documented helper
+(``eval.devkit_bridge.register_store``), as a user would.
 Output: {"tables": {name: rows}, "samples": [{"token", "channels", "lidar_points"}], "metrics": summary}.
 """
 import json
 import os
 import sys
 import tempfile
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[3]))  # the repository: eval.devkit_bridge only
 
 from nuscenes import NuScenes
-from nuscenes.eval.common import loaders
-from nuscenes.eval.detection import constants
 from nuscenes.eval.detection.config import DetectionConfig
 from nuscenes.eval.detection.evaluate import DetectionEval
 from nuscenes.utils.data_classes import LidarPointCloud
+
+from eval.devkit_bridge import register_store
 
 with open(sys.argv[1]) as handle:
     payload = json.load(handle)
@@ -27,10 +30,7 @@ for sample in nusc.sample:
     cloud = LidarPointCloud.from_file(os.path.join(nusc.dataroot, lidar["filename"]))
     samples.append({"token": sample["token"], "channels": sorted(sample["data"]),
                     "lidar_points": int(cloud.points.shape[1])})
-classes = payload["classes"]
-constants.DETECTION_NAMES[:] = classes
-constants.ATTRIBUTE_NAMES[:] = payload["attributes"]
-loaders.category_to_detection_name = lambda name: name if name in classes else None
+register_store(nusc, payload["classes"])
 with tempfile.TemporaryDirectory() as folder:
     path = os.path.join(folder, "results.json")
     with open(path, "w") as handle:
