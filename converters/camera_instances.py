@@ -11,28 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from calibkit.boxes import box_corners, edge_points
 from calibkit.models import CameraModel
 
-EDGE_SAMPLES = 16
 MIN_PIXELS = 1.0
-# corner pairs of the 12 edges; corners are the sign patterns of (l, w, h) / 2 in box axes
-_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
-_EDGES = [(a, b) for a in range(8) for b in range(a + 1, 8) if np.abs(_SIGNS[a] - _SIGNS[b]).sum() == 2]
-
-
-def box_corners(box: np.ndarray) -> np.ndarray:
-    """Corners ``(8, 3)`` of ``[x, y, z, l, w, h, yaw]`` (gravity centre, yaw about z) in the box's frame."""
-    x, y, z, length, width, height, yaw = box
-    local = 0.5 * _SIGNS * np.array([length, width, height])
-    c, s = np.cos(yaw), np.sin(yaw)
-    rotation = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    return local @ rotation.T + np.array([x, y, z])
-
-
-def edge_points(corners: np.ndarray, samples: int = EDGE_SAMPLES) -> np.ndarray:
-    """Points ``(12 * samples, 3)`` spaced along the twelve edges of ``corners`` ``(8, 3)``, both ends included."""
-    t = np.linspace(0.0, 1.0, samples)[:, None]
-    return np.concatenate([corners[a] + t * (corners[b] - corners[a]) for a, b in _EDGES])
 
 
 def camera_yaw(heading: np.ndarray) -> float:
@@ -46,7 +28,7 @@ def camera_instance(camera: CameraModel, offset: tuple[int, int], image_size: tu
     ``(2,)`` for one camera (``offset``: the stored image's window in the calibrated one; ``image_size``: ``(W, H)``
     of the stored image), or None when the camera does not see it."""
     rotation, translation = cam_from_lidar[:3, :3], cam_from_lidar[:3, 3]
-    points = edge_points(box_corners(box)) @ rotation.T + translation
+    points = edge_points(box_corners(box)).reshape(-1, 3) @ rotation.T + translation
     uv, valid = camera.project(points)
     width, height = image_size
     uv = uv - np.asarray(offset, dtype=np.float64)

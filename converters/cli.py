@@ -8,10 +8,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from calibkit.cli_support import ArgumentParser, run_cli
-from converters import check, convert_cli, infos, merge_cli
+from converters import check, convert_cli, infos, merge_cli, render
 from converters.synth import cli as synth_cli
 
-SUBCOMMANDS = (synth_cli, convert_cli, merge_cli, check, infos)
+SUBCOMMANDS = (synth_cli, convert_cli, merge_cli, check, infos, render)
 
 
 def build_parser() -> ArgumentParser:

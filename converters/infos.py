@@ -138,21 +138,24 @@ class StoreIndex:
         """``SampleFrames`` of the samples of these scenes, in table order."""
         scenes = {s["token"] for s in self.t["scene"] if s["name"] in scene_names}
         for sample in self.t["sample"]:
-            if sample["scene_token"] not in scenes:
-                continue
-            readings = self.key_frames[sample["token"]]
-            lidar_record = readings["LIDAR_TOP"]
-            lidar2ego = matrix(self.calibrated[lidar_record["calibrated_sensor_token"]])
-            ego2global = matrix(self.poses[lidar_record["ego_pose_token"]])
-            global2lidar = np.linalg.inv(ego2global @ lidar2ego)
-            lidar = self.reading(lidar_record, global2lidar)
-            previous, sd = [], lidar_record
-            while len(previous) < sweeps and sd["prev"]:
-                sd = self.sample_data[sd["prev"]]
-                previous.append(self.reading(sd, global2lidar))
-            cameras = {channel: self.reading(sd, global2lidar) for channel, sd in sorted(readings.items())
-                       if "camera_model" in self.calibrated[sd["calibrated_sensor_token"]]}
-            yield SampleFrames(sample, lidar, previous, cameras, self.boxes(sample, global2lidar))
+            if sample["scene_token"] in scenes:
+                yield self.frames(sample, sweeps)
+
+    def frames(self, sample: dict, sweeps: int) -> SampleFrames:
+        """One sample's readings in its key-frame LiDAR frame, with up to ``sweeps`` previous LiDAR scans."""
+        readings = self.key_frames[sample["token"]]
+        lidar_record = readings["LIDAR_TOP"]
+        lidar2ego = matrix(self.calibrated[lidar_record["calibrated_sensor_token"]])
+        ego2global = matrix(self.poses[lidar_record["ego_pose_token"]])
+        global2lidar = np.linalg.inv(ego2global @ lidar2ego)
+        lidar = self.reading(lidar_record, global2lidar)
+        previous, sd = [], lidar_record
+        while len(previous) < sweeps and sd["prev"]:
+            sd = self.sample_data[sd["prev"]]
+            previous.append(self.reading(sd, global2lidar))
+        cameras = {channel: self.reading(sd, global2lidar) for channel, sd in sorted(readings.items())
+                   if "camera_model" in self.calibrated[sd["calibrated_sensor_token"]]}
+        return SampleFrames(sample, lidar, previous, cameras, self.boxes(sample, global2lidar))
 
     def boxes(self, sample: dict, global2lidar: np.ndarray) -> SampleBoxes:
         rows, speeds, names = [], [], []
@@ -253,6 +256,18 @@ def dataset_name(folder: Path) -> str:
     return folder.name.split("-", 1)[1] if "-" in folder.name else folder.name
 
 
+def checked_tables(store: Path, version: str | None) -> tuple[Path, dict]:
+    """The version folder and tables of a store that ``convertkit check`` calls valid (UserError with its first
+    problem otherwise)."""
+    folder = version_folder(store, version)
+    t = load_tables(folder)
+    checker = Checker(store, folder, t)
+    checker.run()
+    if checker.problems:
+        raise UserError(f"{checker.problems[0]} ({len(checker.problems)} problem(s); see convertkit check)")
+    return folder, t
+
+
 def write_infos(store: Path, layout: str, sweeps: int, version: str | None, out: Path | None) \
         -> dict[str, tuple[Path, int]]:
     """Write the info files of every split of a checked store: ``{split: (path, samples)}``."""
@@ -260,12 +275,7 @@ def write_infos(store: Path, layout: str, sweeps: int, version: str | None, out:
         raise UserError(f"--format: expected one of {', '.join(FORMATS)}, got {layout!r}")
     if sweeps < 0:
         raise UserError(f"--sweeps: expected a count >= 0, got {sweeps}")
-    folder = version_folder(store, version)
-    t = load_tables(folder)
-    checker = Checker(store, folder, t)
-    checker.run()
-    if checker.problems:
-        raise UserError(f"{checker.problems[0]} ({len(checker.problems)} problem(s); see convertkit check)")
+    folder, t = checked_tables(store, version)
     try:
         splits = json.loads((folder / "splits.json").read_text(encoding="utf-8"))
     except (OSError, ValueError) as error:

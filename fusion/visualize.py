@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fusion.geometry.boxes import EDGES, box_corners
+from calibkit.boxes import box_corners, edge_polylines
 from fusion.geometry.grids import CartesianGrid
 
 
@@ -55,17 +55,14 @@ def attention_figure(mean_map: np.ndarray, grid: CartesianGrid, title: str, path
 
 
 def _draw_projected(axis, camera, ego_to_camera: np.ndarray, boxes: np.ndarray, colour: str) -> None:
-    for corners in box_corners(boxes):
-        points = corners @ ego_to_camera[:3, :3].T + ego_to_camera[:3, 3]
-        uv, valid = camera.project(points)
-        uv, valid = np.asarray(uv), np.asarray(valid)
-        for a, b in EDGES:
-            if valid[a] and valid[b]:
-                axis.plot([uv[a, 0], uv[b, 0]], [uv[a, 1], uv[b, 1]], color=colour, linewidth=1)
+    """Box edges through the camera's true model (curved on a fisheye)."""
+    for box in np.asarray(boxes, dtype=np.float64).reshape(-1, 9):
+        for line in edge_polylines(camera, ego_to_camera, box):
+            axis.plot(line[:, 0], line[:, 1], color=colour, linewidth=1)
 
 
 def _draw_bev_boxes(axis, boxes: np.ndarray, colour: str, label: str) -> None:
-    for k, corners in enumerate(box_corners(boxes)):
+    for k, corners in enumerate(box_corners(np.asarray(boxes, dtype=np.float64).reshape(-1, 9))):
         ring = corners[[0, 1, 5, 4, 0], :2]  # top face
         axis.plot(ring[:, 1], ring[:, 0], color=colour, linewidth=1.2, label=label if k == 0 else None)
         front = corners[[0, 1], :2].mean(0)

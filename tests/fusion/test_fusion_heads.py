@@ -179,7 +179,7 @@ def test_transfusion_head_loss_and_decode():
 
 
 def test_box_corners_follow_the_nuscenes_order():
-    from fusion.geometry.boxes import box_corners
+    from calibkit.boxes import box_corners
 
     corners = box_corners(np.array([[1.0, 2.0, 3.0, 4.0, 2.0, 1.0, math.pi / 2, 0.0, 0.0]]))[0]
     # yaw 90 deg: length along +y; corner 0 = front-left-top = (x - w/2, y + l/2, z + h/2)
