@@ -170,8 +170,8 @@ def predict(checkpoint, data, split: str, out=None, *, batch_size: int = 2, devi
     from the eval package and, for a fusion model without ``ablate``, both stream contributions)."""
     import torch
 
-    from fusion.diagnostics import camera_diagnostics
-    from fusion.inference import evaluate_submission, predict_submission
+    from fusion.diagnostics import CameraDiagnostics
+    from fusion.inference import evaluate_submission, predict_submissions
 
     if device == "cuda" and not torch.cuda.is_available():
         raise UserError("--device cuda: no CUDA device is available")
@@ -179,10 +179,13 @@ def predict(checkpoint, data, split: str, out=None, *, batch_size: int = 2, devi
     if ablate == "camera" and config.camera is None or ablate == "lidar" and config.lidar is None:
         raise UserError(f"--ablate {ablate}: config {config.name} has no {ablate} stream")
     dataset = store_dataset(data, split, config)
-    submission = predict_submission(model, dataset, batch_size, device, workers, progress=progress, ablate=ablate)
+    contributions = evaluate and ablate is None and config.camera is not None and config.lidar is not None
+    diagnostics = CameraDiagnostics() if config.camera is not None else None
+    submissions = predict_submissions(model, dataset, (None, "camera", "lidar") if contributions else (ablate,),
+                                      batch_size, device, workers, progress, diagnostics)
+    submission = submissions[ablate]
     if out is not None:
         atomic_write_text(out, json.dumps(submission))
-    diagnostics = camera_diagnostics(model, dataset, batch_size, device) if config.camera is not None else None
     metrics = None
     if evaluate:
         from eval.api import load_ground_truth, resolve_config
@@ -191,13 +194,12 @@ def predict(checkpoint, data, split: str, out=None, *, batch_size: int = 2, devi
         result = evaluate_submission(submission, ground_truth, split, config.dataset)
         metrics = {"mAP": result.mean_ap, "NDS": result.nd_score,
                    **{f"AP {name}": value for name, value in result.mean_dist_aps.items()}}
-        if ablate is None and config.camera is not None and config.lidar is not None:
+        if contributions:
             for stream in ("camera", "lidar"):
-                ablated = evaluate_submission(predict_submission(model, dataset, batch_size, device, workers,
-                                                                 progress=False, ablate=stream),
-                                              ground_truth, split, config.dataset)
+                ablated = evaluate_submission(submissions[stream], ground_truth, split, config.dataset)
                 metrics[f"{stream}_contribution/mAP"] = result.mean_ap - ablated.mean_ap
                 metrics[f"{stream}_contribution/NDS"] = result.nd_score - ablated.nd_score
+    diagnostics = diagnostics.result() if diagnostics is not None else None
     return Predictions(submission, Path(out) if out is not None else None, diagnostics, metrics)
 
 

@@ -63,8 +63,9 @@ class CameraDiagnostics:
         self.targets: list[np.ndarray] = []
 
     @torch.no_grad()
-    def add(self, model, batch) -> None:
-        stream = model.camera_stream(batch)
+    def add(self, model, batch, stream=None) -> None:
+        """Add one batch (``stream``: its camera stream when already computed)."""
+        stream = stream if stream is not None else model.camera_stream(batch)
         transform = model.view_transform
         probabilities = stream.depth_logits.float().softmax(dim=2)
         valid = batch.ray_valid

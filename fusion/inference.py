@@ -27,36 +27,55 @@ def predict_submission(model: Detector, dataset, batch_size: int = 2, device: st
     ``ablate`` (``"camera"`` or ``"lidar"``) zeroes that stream's BEV (:class:`Detector`); the submission's meta
     then says so (``"ablation"``) and no longer claims the stream.
     """
+    return predict_submissions(model, dataset, (ablate,), batch_size, device, workers, progress)[ablate]
+
+
+@torch.no_grad()
+def predict_submissions(model: Detector, dataset, ablations=(None,), batch_size: int = 2, device: str = "cpu",
+                        workers: int = 0, progress: bool = True, diagnostics=None) -> dict:
+    """``{ablation: submission}`` for each of ``ablations`` (None, ``"camera"``, ``"lidar"``) from one pass over the
+    frames: each batch's camera stream and LiDAR BEV are computed once and decoded once per ablation. With a
+    ``diagnostics`` accumulator (:class:`fusion.diagnostics.CameraDiagnostics`) the same camera stream feeds it."""
     model.eval()
-    config = model.config
-    previous, model.ablate = model.ablate, ablate
-    try:
-        results = _predict(model, dataset, batch_size, device, workers, progress)
-    finally:
-        model.ablate = previous
-    meta = {"use_camera": config.camera is not None and ablate != "camera",
-            "use_lidar": config.lidar is not None and ablate != "lidar", "use_radar": False,
-            "use_map": False, "use_external": False}
-    if ablate is not None:
-        meta["ablation"] = ablate
-    return {"meta": meta, "results": results}
-
-
-def _predict(model: Detector, dataset, batch_size: int, device: str, workers: int, progress: bool) -> dict:
     config = model.config
     loader = DataLoader(dataset, batch_sampler=sequential_batches(len(dataset), batch_size), collate_fn=collate,
                         num_workers=workers)
-    results = {}
-    for batch in tqdm(loader, desc="predict", disable=not progress):
-        for token, prediction in zip(batch.tokens, model.predict(batch.to(device))):
-            order = torch.argsort(prediction["scores"], descending=True)[:MAX_BOXES_PER_SAMPLE]
-            frame = dataset.index.frame(token)
-            boxes = boxes_to_global(prediction["boxes"][order].cpu().double().numpy(), frame.ego_to_global)
-            results[token] = [{"sample_token": token, **box, "detection_name": config.class_names[int(label)],
-                               "detection_score": float(score), "attribute_name": ""}
-                              for box, label, score in zip(boxes, prediction["labels"][order].tolist(),
-                                                           prediction["scores"][order].tolist())]
-    return results
+    results = {ablation: {} for ablation in ablations}
+    previous, model.ablate = model.ablate, None
+    try:
+        for batch in tqdm(loader, desc="predict", disable=not progress):
+            batch = batch.to(device)
+            stream = model.camera_stream(batch) if model.image_backbone is not None else None
+            if diagnostics is not None and stream is not None:
+                diagnostics.add(model, batch, stream)
+            camera, lidar = model.stream_bevs(batch, stream)
+            for ablation in ablations:
+                features = model.decode(torch.zeros_like(camera) if ablation == "camera" else camera,
+                                        torch.zeros_like(lidar) if ablation == "lidar" else lidar)
+                for token, prediction in zip(batch.tokens, model.head.decode(model.head(features))):
+                    results[ablation][token] = _boxes(dataset, token, prediction, config.class_names)
+    finally:
+        model.ablate = previous
+    submissions = {}
+    for ablation in ablations:
+        meta = {"use_camera": config.camera is not None and ablation != "camera",
+                "use_lidar": config.lidar is not None and ablation != "lidar", "use_radar": False,
+                "use_map": False, "use_external": False}
+        if ablation is not None:
+            meta["ablation"] = ablation
+        submissions[ablation] = {"meta": meta, "results": results[ablation]}
+    return submissions
+
+
+def _boxes(dataset, token: str, prediction: dict, class_names) -> list[dict]:
+    """A sample's submission boxes (global frame), best first, at most ``MAX_BOXES_PER_SAMPLE``."""
+    order = torch.argsort(prediction["scores"], descending=True)[:MAX_BOXES_PER_SAMPLE]
+    frame = dataset.index.frame(token)
+    boxes = boxes_to_global(prediction["boxes"][order].cpu().double().numpy(), frame.ego_to_global)
+    return [{"sample_token": token, **box, "detection_name": class_names[int(label)],
+             "detection_score": float(score), "attribute_name": ""}
+            for box, label, score in zip(boxes, prediction["labels"][order].tolist(),
+                                         prediction["scores"][order].tolist())]
 
 
 def evaluate_submission(submission: dict, store, split: str, preset: str, sectors: int | None = None):
@@ -77,13 +96,16 @@ def validation_metrics(model: Detector, dataset, store: str | Path, split: str, 
     ``NDS <sector>``.
     """
     from eval.api import load_ground_truth, resolve_config
-    from fusion.diagnostics import camera_diagnostics
+    from fusion.diagnostics import CameraDiagnostics
 
     ground_truth = load_ground_truth(str(store), resolve_config(preset), split)  # read once for every ablation
+    both = model.image_backbone is not None and model.lidar_encoder is not None
+    diagnostics = CameraDiagnostics() if model.image_backbone is not None else None
+    submissions = predict_submissions(model, dataset, (None, "camera", "lidar") if both else (None,), batch_size,
+                                      device, progress=progress, diagnostics=diagnostics)
 
     def metrics(ablate):
-        result = evaluate_submission(predict_submission(model, dataset, batch_size, device, progress=progress,
-                                                        ablate=ablate), ground_truth, split, preset, sectors)
+        result = evaluate_submission(submissions[ablate], ground_truth, split, preset, sectors)
         row = {"mAP": result.mean_ap, "NDS": result.nd_score, **result.nds_variants}
         row.update({f"AP {name}": value for name, value in result.mean_dist_aps.items()})
         if ablate is None and sectors:
@@ -91,11 +113,10 @@ def validation_metrics(model: Detector, dataset, store: str | Path, split: str, 
         return row
 
     row = metrics(None)
-    if model.image_backbone is not None and model.lidar_encoder is not None:
+    if both:
         for stream in ("camera", "lidar"):
             ablated = metrics(stream)
             row.update({f"{stream}_contribution/{key}": row[key] - value for key, value in ablated.items()})
-    if model.image_backbone is not None:
-        row.update({f"camera/{key}": value for key, value in
-                    camera_diagnostics(model, dataset, batch_size, device).items()})
+    if diagnostics is not None:
+        row.update({f"camera/{key}": value for key, value in diagnostics.result().items()})
     return row

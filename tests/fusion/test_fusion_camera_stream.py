@@ -1,6 +1,7 @@
 """The camera stream's diagnostics and training recipes, each against a constructed case: LiDAR depth targets of
 points placed on known rays, distributions of known entropy, a known depth error, a known discarded share, the
 camera BEV zeroed by hand, ``--init-from`` key matching, per-part learning rates and the frustum's z range."""
+import dataclasses
 import json
 import math
 
@@ -242,10 +243,39 @@ def test_fusionkit_test_ablate_camera_matches_the_zeroed_model(toy_run, capsys):
     submission = json.loads(out.read_text())
     assert submission["meta"]["ablation"] == "camera" and submission["meta"]["use_camera"] is False
     model, config = load_trained_model(checkpoint)
-    model.camera_bev = lambda batch: torch.zeros(batch.batch_size, config.camera.bev_channels,
-                                                 *model.view_transform.grid.shape)
+    real_stream = model.camera_stream
+
+    def zeroed_stream(batch):  # the camera BEV zeroed by hand, depth logits and splat index kept
+        stream = real_stream(batch)
+        return dataclasses.replace(stream, bev=torch.zeros_like(stream.bev))
+
+    model.camera_stream = zeroed_stream
     expected = predict_submission(model, StoreDataset(store, "toy_a", config), progress=False)
     assert submission["results"] == json.loads(json.dumps(expected["results"]))
+
+
+def test_one_pass_gives_each_ablations_submission_and_the_diagnostics(toy_run):
+    """``predict_submissions`` decodes each ablation from one camera stream and LiDAR BEV per batch: the same boxes
+    as a model run once per ablation, and the same diagnostics as a separate pass."""
+    from fusion.diagnostics import CameraDiagnostics, camera_diagnostics
+    from fusion.inference import predict_submissions
+
+    root, store = toy_run
+    model, config = load_trained_model(str(root / "ga_hf" / "checkpoint.pt"))
+    dataset = StoreDataset(store, "toy_a", config)
+    diagnostics = CameraDiagnostics()
+    together = predict_submissions(model, dataset, (None, "camera", "lidar"), progress=False, diagnostics=diagnostics)
+    for ablation in (None, "camera", "lidar"):
+        alone = predict_submission(model, dataset, progress=False, ablate=ablation)
+        assert together[ablation]["meta"] == alone["meta"]
+        assert together[ablation]["results"].keys() == alone["results"].keys()
+        for token, boxes in alone["results"].items():
+            assert len(together[ablation]["results"][token]) == len(boxes)
+            for ours, theirs in zip(together[ablation]["results"][token], boxes):
+                assert ours["detection_name"] == theirs["detection_name"]
+                np.testing.assert_allclose(ours["translation"], theirs["translation"], atol=1e-5)
+                assert ours["detection_score"] == pytest.approx(theirs["detection_score"], abs=1e-6)
+    assert diagnostics.result() == pytest.approx(camera_diagnostics(model, dataset), nan_ok=True)
 
 
 def test_validation_rows_carry_the_camera_diagnostics_and_contribution(toy_run):
