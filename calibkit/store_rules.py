@@ -13,6 +13,11 @@ import math
 from collections import Counter
 from pathlib import Path, PurePosixPath
 
+# the devkit's predefined split names: their scene lists are hard-coded in the devkit, so a store names its own
+PREDEFINED_SPLITS = ("train", "val", "test", "mini_train", "mini_val", "train_detect", "train_track")
+# the devkit's box_velocity: the neighbouring annotations may be at most this far apart (twice with both neighbours)
+MAX_VELOCITY_GAP_S = 1.5
+
 TEXT, INTEGER, FLAG, NUMBERS, LIST, TOKENS, FILENAME = "text", "integer", "flag", "numbers", "list", "tokens", "path"
 FIELDS = {
     "attribute": {"name": TEXT, "description": TEXT},
@@ -125,3 +130,40 @@ def table_problems(folder: Path, tables: dict[str, list]) -> list[str]:
                 if not (optional and value == "") and value not in tokens[target]:
                     problem(table, row["token"], field, f"{value!r} is not a {target} token")
     return problems
+
+
+def table_folder(root: Path, version: str | None = None) -> Path:
+    """The version folder holding a store's tables: ``root/version``, else ``root`` itself when it holds
+    ``sample.json``, else its only sub-folder that does. ValueError with a one-line message otherwise."""
+    root = Path(root)
+    if version:
+        folder = root / version
+        if not (folder / "sample.json").is_file():
+            raise ValueError(f"{folder}: no nuScenes tables (sample.json missing)")
+        return folder
+    if (root / "sample.json").is_file():
+        return root
+    candidates = sorted(p.parent for p in root.glob("*/sample.json"))
+    if len(candidates) != 1:
+        found = ", ".join(p.name for p in candidates) or "none"
+        raise ValueError(f"{root}: expected one version folder with sample.json, found {found}; name the version "
+                         "folder")
+    return candidates[0]
+
+
+def box_velocity(annotation: dict, annotations: dict, sample_seconds: dict) -> tuple[float, float, float]:
+    """Global ``(vx, vy, vz)`` of a ``sample_annotation`` by the devkit's ``box_velocity`` rule: the displacement
+    between its previous and next annotation (itself at a missing end) over their time gap, NaN for a lone
+    annotation or a gap above ``MAX_VELOCITY_GAP_S`` (twice that with both neighbours); also NaN for a gap <= 0, which
+    a store whose scenes' samples follow in time never has. ``annotations``: token -> row; ``sample_seconds``: sample
+    token -> timestamp in seconds."""
+    has_prev, has_next = annotation["prev"] != "", annotation["next"] != ""
+    nan = (math.nan, math.nan, math.nan)
+    if not has_prev and not has_next:
+        return nan
+    first = annotations[annotation["prev"]] if has_prev else annotation
+    last = annotations[annotation["next"]] if has_next else annotation
+    gap = sample_seconds[last["sample_token"]] - sample_seconds[first["sample_token"]]
+    if gap <= 0 or gap > MAX_VELOCITY_GAP_S * (2 if has_prev and has_next else 1):
+        return nan
+    return tuple((b - a) / gap for a, b in zip(first["translation"], last["translation"]))

@@ -20,12 +20,11 @@ from pyquaternion import Quaternion
 
 import calibkit
 from calibkit.cli_support import UserError
-from calibkit.store_rules import is_record_list, table_problems
+from calibkit.store_rules import PREDEFINED_SPLITS, is_record_list, table_folder, table_problems
 from converters.image_files import image_size, is_whole
 from converters.nuscenes_store import TABLES
 from converters.work import read_json
 
-PREDEFINED_SPLITS = ("train", "val", "test", "mini_train", "mini_val", "train_detect", "train_track")
 UNIT_TOLERANCE = 1e-6
 MIN_UP = 0.9          # z-axis of ego and LiDAR frames: cos of the largest tilt from the global z (≈ 26°)
 MAX_PROBLEMS_SHOWN = 50
@@ -40,16 +39,10 @@ def register(subparsers) -> None:
 
 
 def version_folder(store: Path, version: str | None) -> Path:
-    if version:
-        folder = store / version
-        if not (folder / "sample.json").is_file():
-            raise UserError(f"{folder}: no nuScenes tables (sample.json missing)")
-        return folder
-    candidates = sorted(p.parent for p in store.glob("*/sample.json"))
-    if len(candidates) != 1:
-        raise UserError(f"{store}: expected one version folder with sample.json, found {len(candidates)}; "
-                        "pass --version")
-    return candidates[0]
+    try:
+        return table_folder(store, version)
+    except ValueError as error:
+        raise UserError(str(error)) from None
 
 
 def load_tables(folder: Path) -> dict[str, list[dict]]:

@@ -33,10 +33,10 @@ from pyquaternion import Quaternion
 
 from calibkit.cli_support import UserError, atomic_write_bytes
 from calibkit.store_camera import store_camera
+from calibkit.store_rules import box_velocity
 from converters.camera_instances import camera_instance
 from converters.check import Checker, load_tables, version_folder
 
-MAX_VELOCITY_GAP_S = 1.5
 FORMATS = ("mmdet3d", "mmdet3d-v0")
 DEFAULT_SWEEPS = 10
 
@@ -58,19 +58,6 @@ def matrix(record: dict) -> np.ndarray:
     out[:3, :3] = Quaternion(record["rotation"]).rotation_matrix
     out[:3, 3] = record["translation"]
     return out
-
-
-def velocity(annotation: dict, annotations: dict, sample_time: dict) -> np.ndarray:
-    """Global (vx, vy, vz) by the devkit's ``box_velocity`` rule (NaN for a lone box or a too large gap)."""
-    first = annotations.get(annotation["prev"], annotation)
-    last = annotations.get(annotation["next"], annotation)
-    if first is last:
-        return np.full(3, np.nan)
-    gap = 1e-6 * (sample_time[last["sample_token"]] - sample_time[first["sample_token"]])
-    both = annotation["prev"] != "" and annotation["next"] != ""
-    if gap <= 0 or gap > MAX_VELOCITY_GAP_S * (2 if both else 1):
-        return np.full(3, np.nan)
-    return (np.array(last["translation"]) - np.array(first["translation"])) / gap
 
 
 @dataclass
@@ -117,7 +104,7 @@ class StoreIndex:
         categories = {c["token"]: c["name"] for c in t["category"]}
         self.instance_class = {i["token"]: categories[i["category_token"]] for i in t["instance"]}
         self.annotations = {a["token"]: a for a in t["sample_annotation"]}
-        self.sample_time = {s["token"]: s["timestamp"] for s in t["sample"]}
+        self.sample_seconds = {s["token"]: 1e-6 * s["timestamp"] for s in t["sample"]}
         self.by_sample: dict[str, list] = {}
         for a in t["sample_annotation"]:
             self.by_sample.setdefault(a["sample_token"], []).append(a)
@@ -165,7 +152,7 @@ class StoreIndex:
             rotation = Quaternion(matrix=global2lidar[:3, :3]) * Quaternion(a["rotation"])
             width, length, height = a["size"]
             rows.append([*centre, length, width, height, rotation.yaw_pitch_roll[0]])
-            speeds.append((global2lidar[:3, :3] @ velocity(a, self.annotations, self.sample_time))[:2])
+            speeds.append((global2lidar[:3, :3] @ box_velocity(a, self.annotations, self.sample_seconds))[:2])
             names.append(self.instance_class[a["instance_token"]])
         return SampleBoxes(np.array(rows, dtype=np.float64).reshape(-1, 7),
                            np.array(speeds, dtype=np.float64).reshape(-1, 2), names, annotations)

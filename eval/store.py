@@ -2,41 +2,32 @@
 
 Reproduces the devkit's ``load_gt_of_sample_tokens`` for a custom split (``<version>/splits.json``,
 docs/store-format.md §3.4): samples in sample-table order, annotations in annotation-table order, category -> class
-through the config's ``category_map`` (identity when empty), at most one attribute, ``box_velocity`` (NaN for a lone
-annotation or a gap above 1.5 s, 3 s for the centred difference), ``num_pts`` = lidar + radar points, ego pose of the
+through the config's ``category_map`` (identity when empty), at most one attribute, the devkit's ``box_velocity``
+(:func:`calibkit.store_rules.box_velocity`), ``num_pts`` = lidar + radar points, ego pose of the
 key-frame ``LIDAR_TOP`` sample data, and ``static_object.bicycle_rack`` annotations as bike racks. The tables must
 pass :func:`calibkit.store_rules.table_problems` (fields, links, path rule); the first problem is the error.
 """
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from calibkit.store_rules import TABLES, table_problems
+from calibkit.store_rules import PREDEFINED_SPLITS, TABLES, box_velocity, table_folder, table_problems
 from eval.boxes import GroundTruth
 from eval.config import EvalConfig
 from eval.errors import EvalInputError
 from eval.ingest import parse_ground_truth
 from eval.jsonfile import read_json
 
-PREDEFINED_SPLITS = ("train", "val", "test", "mini_train", "mini_val", "train_detect", "train_track")
 BIKE_RACK_CATEGORY = "static_object.bicycle_rack"
-MAX_VELOCITY_GAP_S = 1.5
 
 
 def find_table_folder(root: Path) -> Path:
     """The folder holding ``sample.json``: ``root`` itself or its single version sub-folder."""
-    if (root / "sample.json").is_file():
-        return root
-    versions = sorted(p for p in root.iterdir() if p.is_dir() and (p / "sample.json").is_file())
-    if len(versions) != 1:
-        found = ", ".join(p.name for p in versions) or "none"
-        raise EvalInputError(f"{root}: expected one nuScenes version folder with sample.json, found {found}; "
-                             "pass the version folder itself")
-    return versions[0]
+    try:
+        return table_folder(root)
+    except ValueError as error:
+        raise EvalInputError(str(error)) from None
 
 
 def _tables(folder: Path) -> dict[str, list[dict[str, Any]]]:
@@ -46,19 +37,6 @@ def _tables(folder: Path) -> dict[str, list[dict[str, Any]]]:
     if problems:
         raise EvalInputError(problems[0])
     return tables
-
-
-def _velocity(annotation: dict, annotations: dict[str, dict], sample_time_s: dict[str, float]) -> list[float]:
-    has_prev, has_next = annotation["prev"] != "", annotation["next"] != ""
-    if not has_prev and not has_next:
-        return [math.nan, math.nan]
-    first = annotations[annotation["prev"]] if has_prev else annotation
-    last = annotations[annotation["next"]] if has_next else annotation
-    gap = sample_time_s[last["sample_token"]] - sample_time_s[first["sample_token"]]
-    if gap > MAX_VELOCITY_GAP_S * (2 if has_prev and has_next else 1):
-        return [math.nan, math.nan]
-    difference = np.array(last["translation"]) - np.array(first["translation"])
-    return (difference / gap)[:2].tolist()
 
 
 def load_store_ground_truth(root: str | Path, split: str, config: EvalConfig) -> GroundTruth:
@@ -113,7 +91,7 @@ def load_store_ground_truth(root: str | Path, split: str, config: EvalConfig) ->
                                      " more than one attribute (the devkit refuses this)")
             boxes.append({"sample_token": token, "translation": annotation["translation"], "size": annotation["size"],
                           "rotation": annotation["rotation"],
-                          "velocity": _velocity(annotation, annotations, sample_time_s),
+                          "velocity": list(box_velocity(annotation, annotations, sample_time_s)[:2]),
                           "detection_name": name, "attribute_name": attributes[tokens[0]] if tokens else "",
                           "num_pts": annotation["num_lidar_pts"] + annotation["num_radar_pts"]})
         results[token] = boxes

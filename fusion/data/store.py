@@ -14,11 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from calibkit.store_rules import TABLES, table_problems
+from calibkit import store_rules
+from calibkit.store_rules import PREDEFINED_SPLITS, TABLES, table_problems
 from fusion.data.poses import transform_matrix
 
-PREDEFINED_SPLITS = ("train", "val", "test", "mini_train", "mini_val", "train_detect", "train_track")
-MAX_VELOCITY_GAP_S = 1.5
 
 
 class StoreError(ValueError):
@@ -53,12 +52,10 @@ class FrameRecord:
 
 def table_folder(root: Path) -> Path:
     """The version folder holding the tables (``root`` itself or its only sub-folder with ``sample.json``)."""
-    if (root / "sample.json").is_file():
-        return root
-    candidates = sorted(p for p in root.glob("*/sample.json"))
-    if len(candidates) != 1:
-        raise StoreError(f"{root}: expected one version folder with sample.json, found {len(candidates)}")
-    return candidates[0].parent
+    try:
+        return store_rules.table_folder(root)
+    except ValueError as error:
+        raise StoreError(str(error)) from None
 
 
 class StoreIndex:
@@ -73,6 +70,7 @@ class StoreIndex:
         if problems:
             raise StoreError(problems[0])
         self.samples = {s["token"]: s for s in tables["sample"]}
+        self.sample_seconds = {token: 1e-6 * s["timestamp"] for token, s in self.samples.items()}
         self.scenes = {s["token"]: s for s in tables["scene"]}
         self.poses = {p["token"]: p for p in tables["ego_pose"]}
         self.calibrated = {c["token"]: c for c in tables["calibrated_sensor"]}
@@ -151,17 +149,7 @@ class StoreIndex:
 
     def velocity(self, annotation: dict) -> list[float]:
         """Global xy velocity from the neighbouring annotations of the instance (the devkit's ``box_velocity``)."""
-        previous = self.annotations.get(annotation["prev"]) if annotation["prev"] else None
-        following = self.annotations.get(annotation["next"]) if annotation["next"] else None
-        first, last = previous or annotation, following or annotation
-        if first is last:
-            return [float("nan")] * 2
-        gap = 1e-6 * (self.samples[last["sample_token"]]["timestamp"] - self.samples[first["sample_token"]]["timestamp"])
-        limit = MAX_VELOCITY_GAP_S * (2 if previous and following else 1)
-        if gap <= 0 or gap > limit:
-            return [float("nan")] * 2
-        difference = np.array(last["translation"]) - np.array(first["translation"])
-        return (difference[:2] / gap).tolist()
+        return list(store_rules.box_velocity(annotation, self.annotations, self.sample_seconds)[:2])
 
 
 def image_crop(record: dict | None, where: str):
