@@ -169,12 +169,14 @@ def _main(argv=None) -> int:
                "leaderboard (best first)": ranking,
                "GA-HF camera contribution (NDS, full minus camera BEV zeroed)": camera_contribution(
                    out / "leaderboard" / "leaderboard.csv", "GA-HF (C)", NO_CAMERA),
+               "weak submission": WEAK, "full model": "GA-HF (C)",
                "stores": {name: str(path) for name, path in store.items()},
                "seconds": round(time.perf_counter() - start, 1)}
     index = write_index(out, summary, [
         ("KITTI-360 rig field of view", "fov.png"), ("sector breakdown", "leaderboard/sectors.png"),
         ("GA-HF spatial attention M_s", "attention.png"), ("GA-HF predictions (qualitative)", "qualitative.png")],
-        [("leaderboard", "leaderboard/leaderboard.html"), ("dual-fisheye calibration", "calibration/report.html"),
+        [("leaderboard", "leaderboard/leaderboard.html"), ("leaderboard by sector", "leaderboard/sectors.html"),
+         ("dual-fisheye calibration", "calibration/report.html"),
          ("LiDAR-camera extrinsics (board method)", "extrinsics/report.html"),
          ("Dur360BEV calibration fill-in", "dur360bev_calibration.json")])
     for lens_name, figures in summary["lens fit vs truth"].items():

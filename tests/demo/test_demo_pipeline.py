@@ -44,6 +44,13 @@ def test_quick_demo_runs_every_step(tmp_path, capsys):
         assert (out / figure).read_bytes()[:4] == b"\x89PNG"
     page = (out / "index.html").read_text()
     assert "leaderboard/leaderboard.html" in page and "attention.png" in page
+    assert "leaderboard/sectors.html" in page and "leaderboard/tp_errors.png" in page and "leaderboard/pr_car.png" in page
+    # the index is a table of checks against targets, with rounded figures (no raw JSON)
+    rows = {row["check"]: row for row in summary["checks"]}
+    assert rows["LiDAR-camera extrinsics (board): rotation"]["passed"] is (board["rotation_error_deg"] < 0.5)
+    assert rows["leaderboard ranks the weak submission below the model it was made from"]["passed"] is True
+    assert f"{sum(r['passed'] for r in rows.values())} of {len(rows)} checks pass" in page
+    assert not re.search(r"\d\.\d{7,}", page)
     assert (out / "extrinsics" / "report.html").is_file() and list((out / "extrinsics").glob("overlay_*.png"))
     calibration = json.loads((out / "dur360bev_calibration.json").read_text())
     assert set(calibration["cameras"]) == {"CAM_FRONT", "CAM_BACK"}
