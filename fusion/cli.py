@@ -244,8 +244,10 @@ def _show(args) -> int:
             image = canvas
         views.append((record.channel, cv2.cvtColor(image, cv2.COLOR_BGR2RGB),
                       calibkit_camera(record.camera_model, record.channel), record.cam_to_ego))
+    title = (f"{config.name}: ground truth (green) and predictions scoring at least {args.score:g} (red), "
+             f"sample {args.sample[:8]}")
     scene_figure(views, sample.points.numpy(), model.grid, sample.boxes.numpy(),
-                 prediction["boxes"][keep].cpu().numpy(), f"{config.name}: {args.sample}", args.out)
+                 prediction["boxes"][keep].cpu().numpy(), title, args.out)
     print(f"{int(keep.sum())} predictions, {len(sample.boxes)} ground-truth boxes -> {args.out}")
     return 0
 

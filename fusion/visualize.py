@@ -11,6 +11,8 @@ import numpy as np
 from calibkit.boxes import box_corners, edge_polylines
 from fusion.geometry.grids import CartesianGrid
 
+GROUND_TRUTH_COLOUR, PREDICTION_COLOUR = "limegreen", "red"  # the same in the images and the BEV
+
 
 def _pyplot():
     import matplotlib
@@ -71,8 +73,8 @@ def _draw_bev_boxes(axis, boxes: np.ndarray, colour: str, label: str) -> None:
 
 def scene_figure(views: list[tuple[str, np.ndarray, object, np.ndarray]], points: np.ndarray, grid: CartesianGrid,
                  ground_truth: np.ndarray, predicted: np.ndarray, title: str, path) -> None:
-    """Fisheye images with ground truth (green) and predictions (red) projected by each camera's true model, and
-    the BEV with the LiDAR points.
+    """Fisheye images with ground truth (green) and predictions (red) projected by each camera's true model (box
+    edges sampled and projected, so curved), and the BEV with the LiDAR points.
 
     Args:
         views: ``(channel, RGB image [H, W, 3], calibkit camera, cam_to_ego [4, 4])`` per camera.
@@ -83,16 +85,16 @@ def scene_figure(views: list[tuple[str, np.ndarray, object, np.ndarray]], points
     for axis, (channel, image, camera, cam_to_ego) in zip(axes, views):
         axis.imshow(image)
         ego_to_camera = np.linalg.inv(cam_to_ego)
-        _draw_projected(axis, camera, ego_to_camera, ground_truth, "lime")
-        _draw_projected(axis, camera, ego_to_camera, predicted, "red")
+        _draw_projected(axis, camera, ego_to_camera, ground_truth, GROUND_TRUTH_COLOUR)
+        _draw_projected(axis, camera, ego_to_camera, predicted, PREDICTION_COLOUR)
         axis.set_xlim(0, image.shape[1])
         axis.set_ylim(image.shape[0], 0)
         axis.set_title(channel)
         axis.axis("off")
     bev = axes[-1]
     bev.scatter(points[:, 1], points[:, 0], s=0.3, c="0.4")
-    _draw_bev_boxes(bev, ground_truth, "green", "ground truth")
-    _draw_bev_boxes(bev, predicted, "red", "prediction")
+    _draw_bev_boxes(bev, ground_truth, GROUND_TRUTH_COLOUR, "ground truth")
+    _draw_bev_boxes(bev, predicted, PREDICTION_COLOUR, "prediction")
     _bev_axes(bev, grid)
     bev.legend(loc="upper right", fontsize=8)
     figure.suptitle(title)

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -26,6 +27,7 @@ def write_png(path: str | os.PathLike, rows: list[dict[str, float]], title: str)
 
     matplotlib.use("Agg")
     from matplotlib import pyplot as plt
+    from matplotlib.ticker import FuncFormatter
 
     figure, axis = plt.subplots(figsize=(7, 4))
     steps = [row["step"] for row in rows]
@@ -34,6 +36,10 @@ def write_png(path: str | os.PathLike, rows: list[dict[str, float]], title: str)
     axis.set_xlabel("step")
     axis.set_ylabel("loss")
     axis.set_yscale("log")
+    plain = FuncFormatter(lambda value, _: f"{value:g}")  # 6, 0.5: not 6x10^0
+    axis.yaxis.set_major_formatter(plain)
+    axis.yaxis.set_minor_formatter(FuncFormatter(
+        lambda value, _: f"{value:g}" if round(value / 10 ** math.floor(math.log10(value))) in (2, 5) else ""))
     axis.set_title(title)
     axis.legend(loc="upper right")
     axis.grid(alpha=0.3)
