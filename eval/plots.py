@@ -28,20 +28,34 @@ def _safe(name: str) -> str:
 
 
 def plot_pr_curves(entries: Sequence, config: EvalConfig, out_dir: Path) -> list[Path]:
-    """One PNG per class: precision vs recall, colour = submission, line style = distance threshold."""
+    """One PNG per class: precision vs recall, colour = submission, line style = distance threshold (two legends
+    beside the axes); a class no submission matches at any threshold says so on its plot."""
+    from matplotlib.lines import Line2D
+
     styles = ["-", "--", "-.", ":"]
     paths = []
     for cls in config.class_names:
         figure, axis = plt.subplots(figsize=(5, 4))
+        matched = False
         for k, entry in enumerate(entries):
             for t, threshold in enumerate(config.dist_ths):
                 curve = entry.details[f"{cls}:{float(threshold)}"]
-                axis.plot(curve["recall"], curve["precision"], color=f"C{k % 10}", ls=styles[t % len(styles)],
-                          label=f"{entry.name} @ {threshold:g} m")
+                matched = matched or float(np.max(curve["recall"], initial=0.0)) > 0
+                axis.plot(curve["recall"], curve["precision"], color=f"C{k % 10}", ls=styles[t % len(styles)])
         axis.axvline(config.min_recall, color="grey", lw=0.6)
         axis.axhline(config.min_precision, color="grey", lw=0.6)
         axis.set(title=f"{cls}: precision-recall", xlabel="recall", ylabel="precision", xlim=(0, 1), ylim=(0, 1.02))
-        axis.legend(fontsize="x-small", ncol=max(1, len(entries) // 4))
+        if not matched:
+            axis.text(0.5, 0.5, f"no {cls} detection matches a ground-truth box\nat any threshold: AP 0 (the split "
+                      f"may hold\nno {cls} boxes within {config.class_range[cls]:g} m)", ha="center", va="center",
+                      fontsize="small", transform=axis.transAxes)
+        methods = axis.legend([Line2D([], [], color=f"C{k % 10}") for k in range(len(entries))],
+                              [entry.name for entry in entries], title="submission", fontsize="x-small",
+                              title_fontsize="x-small", loc="upper left", bbox_to_anchor=(1.02, 1.0))
+        axis.add_artist(methods)
+        axis.legend([Line2D([], [], color="black", ls=styles[t % len(styles)]) for t in range(len(config.dist_ths))],
+                    [f"{threshold:g} m" for threshold in config.dist_ths], title="match distance",
+                    fontsize="x-small", title_fontsize="x-small", loc="lower left", bbox_to_anchor=(1.02, 0.0))
         path = out_dir / f"pr_{_safe(cls)}.png"
         _save(figure, path)
         paths.append(path)
