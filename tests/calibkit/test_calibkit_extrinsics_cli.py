@@ -77,7 +77,8 @@ def test_fit_with_frames_writes_overlays_and_report(tmp_path, capsys):
     overlay = cv2.imread(str(out / "overlay_camera_000010.png"))
     drawn, _ = project_points(camera, fitted, points)
     assert len(drawn) == len(points)
-    changed = np.any(overlay != 128, axis=2)
+    assert overlay.shape[1] > camera.width  # the range colour bar on the right
+    changed = np.any(overlay[:, :camera.width] != 128, axis=2)
     for u, v in np.rint(drawn).astype(int):  # every point is drawn where the fit projects it
         assert changed[v, u]
     assert changed.mean() < 0.05
@@ -158,3 +159,21 @@ def test_timestamps_that_do_not_pair_exit_2(tmp_path, capsys):
     error = capsys.readouterr().err
     assert "data: no timestamps.txt in this folder or beside it" in error and error.count("\n") == 1
     assert not (tmp_path / "out").exists()
+
+
+def test_overlay_blends_the_points_and_appends_a_range_colour_bar():
+    from matplotlib import colormaps
+
+    from calibkit.extrinsics.overlay import MAX_DEPTH_M, draw_overlay
+
+    camera = calibkit.Pinhole(300.0, 300.0, 320.0, 240.0, 640, 480)
+    image = np.full((480, 640, 3), 200, np.uint8)
+    drawn = draw_overlay(image, camera, np.eye(4), np.array([[0.0, 0.0, MAX_DEPTH_M]]), radius=3, opacity=0.5)
+    assert drawn.shape[0] == 480 and drawn.shape[1] > 640
+    dot = np.array(colormaps["turbo"](1.0)[:3][::-1]) * 255  # BGR of the farthest range
+    np.testing.assert_allclose(drawn[240, 320], 0.5 * dot + 0.5 * 200, atol=2)  # half dot, half image
+    assert (drawn[10, :600] == 200).all()  # away from the point the image is untouched
+    bar = drawn[:, 640:]
+    column = bar[:, 10].astype(float)
+    np.testing.assert_allclose(column[29], np.array(colormaps["turbo"](1.0)[:3][::-1]) * 255, atol=12)  # far at the top
+    np.testing.assert_allclose(column[468], np.array(colormaps["turbo"](0.0)[:3][::-1]) * 255, atol=12)  # near at the bottom
