@@ -10,8 +10,8 @@ Boxes: dynamic objects at the frame of their ``timestamp``; static objects in ev
 ground removal and voxel filter). ``num_lidar_pts`` = points of the raw scan inside the box.
 Decisions (docs/store-format.md §4.6): scenes = annotation windows; channels CAM_LEFT (image_02) and CAM_RIGHT
 (image_03); category names = the 10 detection classes (the ``kitti360`` evaluation preset maps them by identity); one
-attribute per box, ``dynamic.static`` or ``dynamic.dynamic``; frames dropped by ``--subsample`` are not kept as
-sweeps; reflectance is stored unscaled; camera sample_data carry their own timestamps and the frame's pose
+attribute per box, ``dynamic.static`` or ``dynamic.dynamic``; the scans of frames dropped by ``--subsample`` are
+kept as LiDAR sweeps (``sweeps/LIDAR_TOP``, non-key-frame readings of the sample they precede); reflectance is stored unscaled; camera sample_data carry their own timestamps and the frame's pose
 (KITTI-360 has one pose per frame); the perspective cameras and the SICK are not converted.
 Images are linked, copied or, with ``--images crop WxH``, cut to the band around each fisheye's horizon
 (:mod:`converters.image_crop`, recorded in ``camera_model["image_crop"]``).
@@ -260,7 +260,7 @@ def _read_in_processes(root: Path, tasks: list[tuple], workers: int) -> dict:
 
 def plan_scenes(root: Path, subsample: int, options: Options) -> list[ScenePlan]:
     """Scenes (one per clipped annotation window) with their frames; training scenes keep every ``subsample``-th
-    frame starting with the first (docs/store-format.md §4.6), validation scenes all. A sequence with bad poses or
+    frame starting with the first and the others as LiDAR sweeps (docs/store-format.md §4.6), validation scenes all. A sequence with bad poses or
     timestamps stops the planning, or with ``--skip-bad`` gives its scenes that error (bad boxes: :func:`prepare`)."""
     load_calibration(root)                  # dataset-level: bad calibration stops even with skip_bad
     windows = sorted(read_windows(root), key=lambda w: (w.sequence, w.start, w.end))
@@ -280,10 +280,10 @@ def plan_scenes(root: Path, subsample: int, options: Options) -> list[ScenePlan]
             continue
         frames = [f for f in range(start, window.end + 1)
                   if f in data.poses and f < len(data.lidar_stamps) and data.lidar_stamps[f] is not None]
-        if window.split == "train":
-            frames = frames[::subsample]
-        if frames:
-            plans.append(ScenePlan(name, SPLIT_NAMES[window.split], window.sequence, tuple(frames)))
+        kept = frames[::subsample] if window.split == "train" else frames
+        if kept:
+            sweeps = tuple(sorted(set(frames) - set(kept)))
+            plans.append(ScenePlan(name, SPLIT_NAMES[window.split], window.sequence, tuple(kept), sweeps=sweeps))
     return plans
 
 
@@ -323,8 +323,8 @@ def camera_model(camera) -> dict:
     return {"type": document["model"], **document}
 
 
-def lidar_filename(sequence: str, frame: int) -> str:
-    return f"samples/{LIDAR}/{sequence}__{LIDAR}__{frame:010d}.pcd.bin"
+def lidar_filename(sequence: str, frame: int, sweep: bool = False) -> str:
+    return f"{'sweeps' if sweep else 'samples'}/{LIDAR}/{sequence}__{LIDAR}__{frame:010d}.pcd.bin"
 
 
 def frame_boxes(data: SequenceBoxes, frame: int, scan: np.ndarray, world_from_velo: np.ndarray):
@@ -341,10 +341,12 @@ def frame_boxes(data: SequenceBoxes, frame: int, scan: np.ndarray, world_from_ve
     return zip(selected[keep].tolist(), counts[keep].tolist())
 
 
-def frame_inputs(folders: dict, data: SequenceFrames, frame: int, cameras: dict, windows: dict):
-    """The scan ``(N, 4)``, the images (channel -> path) and their ``--images crop`` windows (channel -> pixels,
-    empty without a crop) of a posed frame; BadInput naming the file when one is missing or bad."""
+def frame_inputs(folders: dict, data: SequenceFrames, frame: int, cameras: dict, windows: dict, sweeps: dict):
+    """The scan ``(N, 4)``, the images (channel -> path), their ``--images crop`` windows (channel -> pixels,
+    empty without a crop) and the scans of its sweeps (sweep frame -> scan, ``sweeps[frame]``) of a posed frame;
+    BadInput naming the file when one is missing or bad (a bad sweep makes its frame bad)."""
     scan = read_scan(folders[LIDAR] / f"{frame:010d}.bin")
+    sweep_scans = {sweep: read_scan(folders[LIDAR] / f"{sweep:010d}.bin") for sweep in sweeps.get(frame, ())}
     images, crops = {}, {}
     for channel in FISHEYES:
         if data.camera_stamps[channel][frame] is None:
@@ -353,7 +355,7 @@ def frame_inputs(folders: dict, data: SequenceFrames, frame: int, cameras: dict,
         images[channel] = check_source_image(folders[channel] / f"{frame:010d}.png", cameras[channel].size)
         if windows:
             crops[channel] = read_window(images[channel], cameras[channel].size, windows[channel])
-    return scan, images, crops
+    return scan, images, crops, sweep_scans
 
 
 def scene_folders(root: Path, sequence: str) -> dict:
@@ -372,12 +374,15 @@ def convert_frames(root: Path, out: Path, plan: ScenePlan, frames: tuple, option
     pose_from_velo = np.linalg.inv(FLU_FROM_FRD) @ calibration.ego_from_velo
     batch = FrameBatch()
     with BackgroundWriter() as background:
-        read = functools.partial(frame_inputs, folders, data, cameras=calibration.cameras, windows=windows)
-        for frame, (scan, images, crops) in batch.readable(plan, frames, read, options.skip_bad):
+        read = functools.partial(frame_inputs, folders, data, cameras=calibration.cameras, windows=windows,
+                                 sweeps=plan.sweeps_before())
+        for frame, (scan, images, crops, sweep_scans) in batch.readable(plan, frames, read, options.skip_bad):
             for channel, source in images.items():
                 background.submit(store_image, out / camera_filename(plan.source, channel, frame), options.images,
                                   source, crops.get(channel))
             background.submit(write_lidar, scan, out / lidar_filename(plan.source, frame))
+            for sweep, sweep_scan in sweep_scans.items():
+                background.submit(write_lidar, sweep_scan, out / lidar_filename(plan.source, sweep, sweep=True))
             batch.records.append((frame, list(frame_boxes(boxes, frame, scan, data.poses[frame] @ pose_from_velo))))
     return batch
 
@@ -399,7 +404,7 @@ def scene_tables(root: Path, plan: ScenePlan, records: list, options: Options) -
             instances.setdefault((kitti_ids[index], instance_ids[index]), []).append((sample_token, index, count))
         frames.append(frame)
     scene_token = token("scene", DATASET, plan.name)
-    tables.update(frame_tables(plan.source, scene_token, frames, data, sizes))
+    tables.update(frame_tables(plan.source, scene_token, frames, data, sizes, plan.sweeps_before()))
     tables.update(annotation_tables(plan.name, instances, boxes_data))
     if frames:
         tables["scene"] = [{
@@ -413,27 +418,37 @@ def camera_filename(sequence: str, channel: str, frame: int) -> str:
     return f"samples/{channel}/{sequence}__{channel}__{frame:010d}.png"
 
 
-def frame_tables(sequence: str, scene_token: str, frames: list[int], data: SequenceFrames, sizes: dict) -> dict:
+def frame_tables(sequence: str, scene_token: str, frames: list[int], data: SequenceFrames, sizes: dict,
+                 sweeps: dict) -> dict:
     """sample, sample_data and ego_pose rows of the converted ``frames`` (one pose per frame, each sensor reading
-    with its own timestamp)."""
-    poses = pose_records(np.array([data.poses[f] @ FLU_FROM_FRD for f in frames]).reshape(-1, 4, 4))
+    with its own timestamp), each frame's LiDAR chain preceded by its sweeps (``sweeps[frame]``: non-key-frame
+    LIDAR_TOP readings of the sample they precede)."""
     samples, ego_poses = [], []
     chains: dict[str, list] = {channel: [] for channel in (LIDAR, *FISHEYES)}
     calibrated = {channel: token("calibrated_sensor", DATASET, channel) for channel in chains}
-    for frame, pose in zip(frames, poses):
+
+    def reading(frame: int, channel: str, sample_token: str, pose: dict, time_us: int, filename: str,
+                fileformat: str, width: int, height: int, key: bool) -> None:
+        pose_token = token("ego_pose", DATASET, sequence, frame, channel)
+        ego_poses.append({"token": pose_token, "timestamp": time_us, **pose})
+        chains[channel].append({
+            "token": token("sample_data", DATASET, sequence, frame, channel), "sample_token": sample_token,
+            "ego_pose_token": pose_token, "calibrated_sensor_token": calibrated[channel], "filename": filename,
+            "fileformat": fileformat, "width": width, "height": height, "timestamp": time_us, "is_key_frame": key})
+
+    posed = sorted({*frames, *(s for f in frames for s in sweeps.get(f, ()))})
+    poses = dict(zip(posed, pose_records(np.array([data.poses[f] @ FLU_FROM_FRD for f in posed]).reshape(-1, 4, 4))))
+    for frame in frames:
         sample_token = token("sample", DATASET, sequence, frame)
         samples.append({"token": sample_token, "timestamp": data.lidar_stamps[frame], "scene_token": scene_token})
-        readings = [(LIDAR, data.lidar_stamps[frame], lidar_filename(sequence, frame), "pcd", 0, 0)]
-        readings += [(ch, data.camera_stamps[ch][frame], camera_filename(sequence, ch, frame), "png", *sizes[ch])
-                     for ch in FISHEYES]
-        for channel, time_us, filename, fileformat, width, height in readings:
-            pose_token = token("ego_pose", DATASET, sequence, frame, channel)
-            ego_poses.append({"token": pose_token, "timestamp": time_us, **pose})
-            chains[channel].append({
-                "token": token("sample_data", DATASET, sequence, frame, channel), "sample_token": sample_token,
-                "ego_pose_token": pose_token, "calibrated_sensor_token": calibrated[channel], "filename": filename,
-                "fileformat": fileformat, "width": width, "height": height, "timestamp": time_us,
-                "is_key_frame": True})
+        for sweep in sweeps.get(frame, ()):
+            reading(sweep, LIDAR, sample_token, poses[sweep], data.lidar_stamps[sweep],
+                    lidar_filename(sequence, sweep, sweep=True), "pcd", 0, 0, False)
+        reading(frame, LIDAR, sample_token, poses[frame], data.lidar_stamps[frame], lidar_filename(sequence, frame),
+                "pcd", 0, 0, True)
+        for channel in FISHEYES:
+            reading(frame, channel, sample_token, poses[frame], data.camera_stamps[channel][frame],
+                    camera_filename(sequence, channel, frame), "png", *sizes[channel], True)
     return chained_frame_tables(samples, chains, ego_poses)
 
 

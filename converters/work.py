@@ -89,6 +89,19 @@ class ScenePlan:
     source: str                # dataset-specific source unit (KITTI-360 sequence, Fisheye3DOD scene folder, ...)
     frames: tuple              # frame keys in time order
     error: str = ""            # bad input of the whole scene found while planning (--skip-bad): nothing to convert
+    sweeps: tuple = ()         # frame keys kept as LiDAR sweeps only (dropped by --subsample), in time order
+
+    def sweeps_before(self) -> dict:
+        """frame -> the sweeps between the previous frame and it (the sweeps that follow the last frame are not
+        kept: no sample follows them)."""
+        out, pending, sweeps = {}, [], iter(self.sweeps)
+        upcoming = next(sweeps, None)
+        for frame in self.frames:
+            while upcoming is not None and upcoming < frame:
+                pending.append(upcoming)
+                upcoming = next(sweeps, None)
+            out[frame], pending = tuple(pending), []
+        return out
 
 
 @dataclass(frozen=True)

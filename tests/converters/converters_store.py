@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import pickle
 from pathlib import Path
 
 import numpy as np
@@ -70,3 +71,16 @@ def devkit_verdict(store: Path, version: str, split: str, submission: dict, rang
               "max_boxes_per_sample": 500, "mean_ap_weight": 5}
     return run_oracle(ORACLE, {"dataroot": str(store), "version": version, "split": split, "classes": classes,
                                "attributes": list(attributes), "config": config, "submission": submission})
+
+
+class PlainDataUnpickler(pickle.Unpickler):
+    """Loads plain containers, numbers, strings and numpy values only: any other class or function reference is
+    refused, which also shows the info files need no code of ours to load."""
+
+    ALLOWED = {("numpy._core.multiarray", "scalar"), ("numpy._core.multiarray", "_reconstruct"),
+               ("numpy", "dtype"), ("numpy", "ndarray")}
+
+    def find_class(self, module, name):
+        if (module, name) not in self.ALLOWED:
+            raise pickle.UnpicklingError(f"the info file references {module}.{name}")
+        return super().find_class(module, name)

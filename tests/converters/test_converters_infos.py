@@ -7,7 +7,6 @@ import errno
 import io
 import json
 import os
-import pickle
 import shutil
 from pathlib import Path, PurePosixPath
 
@@ -16,21 +15,9 @@ import cv2
 import pytest
 
 from converters.cli import main as convertkit
+from converters_store import PlainDataUnpickler
 
 VERSION = "v1.0-fisheye3dod"
-
-
-class PlainDataUnpickler(pickle.Unpickler):
-    """Loads plain containers, numbers, strings and numpy values only: any other class or function reference is
-    refused, which also shows the info files need no code of ours to load."""
-
-    ALLOWED = {("numpy._core.multiarray", "scalar"), ("numpy._core.multiarray", "_reconstruct"),
-               ("numpy", "dtype"), ("numpy", "ndarray")}
-
-    def find_class(self, module, name):
-        if (module, name) not in self.ALLOWED:
-            raise pickle.UnpicklingError(f"the info file references {module}.{name}")
-        return super().find_class(module, name)
 
 
 def mmdet3d_lidar_box(bbox_3d):

@@ -3,6 +3,7 @@ kitti360scripts' own fisheye projection."""
 from __future__ import annotations
 
 import json
+import io
 import math
 from collections import Counter
 from pathlib import Path
@@ -11,12 +12,14 @@ import cv2
 import numpy as np
 import pytest
 import yaml
-from converters_store import devkit_verdict, ground_truth_submission, present_classes, records_of, to_sensor
+from converters_store import (PlainDataUnpickler, devkit_verdict, ground_truth_submission, present_classes,
+                              records_of, to_sensor)
 from converters_store import tables as read_tables
 from devkit_oracle import run_oracle
 from pyquaternion import Quaternion
 
 import calibkit
+from converters.cli import main as convertkit
 import eval as evaluation
 
 VERSION = "v1.0-kitti360"
@@ -230,3 +233,49 @@ def test_the_devkit_bridge_lets_the_stock_devkit_render_and_read_a_custom_split(
     for path in answer["rendered"]:
         image = cv2.imread(path)
         assert image is not None and image.std() > 10, path
+
+
+@pytest.fixture(scope="module")
+def subsampled(tmp_path_factory):
+    """A 6-frame replica (train 0-2, val 3-5) converted with and without ``--subsample 2``: frame 1 is a sweep."""
+    root = tmp_path_factory.mktemp("subsampled")
+    assert convertkit(["synth", "kitti360", str(root / "replica"), "--frames", "6", "--seed", "5", "--scale", "0.25",
+                       "--quiet"]) == 0
+    for name, extra in (("every", []), ("sub2", ["--subsample", "2"])):
+        assert convertkit(["kitti360", str(root / "replica"), str(root / name), "--quiet", *extra]) == 0
+    return root
+
+
+def test_subsampled_frames_are_kept_as_lidar_sweeps(subsampled):
+    """The dropped frame's scan becomes a non-key-frame LIDAR_TOP reading of the next sample, byte for byte the
+    scan the unsubsampled store keeps as a sample; the stock devkit's multi-sweep loader reads it and moves it into
+    the key frame exactly as the infos' sweep transform does."""
+    assert convertkit(["check", str(subsampled / "sub2")]) == 0
+    t = read_tables(subsampled / "sub2", VERSION)
+    lidar = [sd for sd in t["sample_data"] if sd["filename"].startswith(("samples/LIDAR_TOP", "sweeps/LIDAR_TOP"))]
+    (sweep,) = [sd for sd in lidar if not sd["is_key_frame"]]
+    assert sweep["filename"].startswith("sweeps/LIDAR_TOP/") and sweep["filename"].endswith("0000000001.pcd.bin")
+    name = sweep["filename"].split("/")[-1]
+    assert (subsampled / "sub2" / sweep["filename"]).read_bytes() == \
+        (subsampled / "every" / "samples" / "LIDAR_TOP" / name).read_bytes()
+    following = next(sd for sd in lidar if sd["prev"] == sweep["token"])
+    assert following["is_key_frame"] and following["sample_token"] == sweep["sample_token"]
+    assert following["filename"].endswith("0000000002.pcd.bin") and len(t["sample"]) == 5
+    # the devkit reads the sweep into the key frame; the 1.x infos carry the same transform
+    answer = run_oracle(Path(__file__).parent / "oracle" / "devkit_sweeps_check.py",
+                        {"dataroot": str(subsampled / "sub2"), "version": VERSION,
+                         "sample": sweep["sample_token"], "nsweeps": 2})
+    points = np.array(answer["points"])
+    lag = 1e-6 * (following["timestamp"] - sweep["timestamp"])
+    assert set(np.round(points[:, 3], 6)) == {0.0, round(lag, 6)}
+    assert convertkit(["infos", str(subsampled / "sub2"), "--format", "mmdet3d", "--out",
+                       str(subsampled / "infos")]) == 0
+    infos = PlainDataUnpickler(io.BytesIO((subsampled / "infos" / f"{VERSION}_infos_kitti360_train.pkl")
+                                          .read_bytes())).load()
+    info = next(i for i in infos["data_list"] if i["token"] == sweep["sample_token"])
+    assert [s["sample_data_token"] for s in info["lidar_sweeps"]][0] == sweep["token"]
+    key_from_sweep = np.linalg.inv(np.array(info["lidar_sweeps"][0]["lidar_points"]["lidar2sensor"]))
+    raw = np.fromfile(subsampled / "sub2" / sweep["filename"], dtype=np.float32).reshape(-1, 5)[:, :3]
+    raw = raw[~((np.abs(raw[:, 0]) < 1.0) & (np.abs(raw[:, 1]) < 1.0))]  # the devkit drops points within 1 m
+    moved = raw.astype(np.float64) @ key_from_sweep[:3, :3].T + key_from_sweep[:3, 3]
+    np.testing.assert_allclose(points[np.isclose(points[:, 3], lag, atol=1e-6), :3], moved, atol=2e-3)
