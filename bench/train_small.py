@@ -43,7 +43,8 @@ RECIPES = {
 }
 REPORTED = ("mAP", "NDS", "NDS_3", "AP car", "NDS Right", "NDS Front", "NDS Left", "NDS Back", "camera/depth_error",
             "camera/depth_error_constant", "camera/depth_error_ratio", "camera/depth_entropy", "camera/outside_mass",
-            "camera_contribution/NDS", "camera_contribution/mAP")
+            "camera_contribution/NDS", "camera_contribution/mAP", "camera_contribution/NDS Left",
+            "camera_contribution/NDS Right")
 
 
 def replica_store(out: Path) -> Path:

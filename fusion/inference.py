@@ -93,7 +93,7 @@ def validation_metrics(model: Detector, dataset, store: str | Path, split: str, 
     ``mAP``, ``NDS``, the NDS variants and ``AP <class>``; for a model with both streams, ``camera_contribution/<metric>`` (the
     full model's metric minus the metric with the camera BEV zeroed) and ``lidar_contribution/<metric>``; for a model
     with a camera, the depth diagnostics of :mod:`fusion.diagnostics` as ``camera/<name>``; with ``sectors``,
-    ``NDS <sector>``.
+    ``NDS <sector>`` (and its contributions, ``camera_contribution/NDS <sector>``).
     """
     from eval.api import load_ground_truth, resolve_config
     from fusion.diagnostics import CameraDiagnostics
@@ -108,7 +108,7 @@ def validation_metrics(model: Detector, dataset, store: str | Path, split: str, 
         result = evaluate_submission(submissions[ablate], ground_truth, split, preset, sectors)
         row = {"mAP": result.mean_ap, "NDS": result.nd_score, **result.nds_variants}
         row.update({f"AP {name}": value for name, value in result.mean_dist_aps.items()})
-        if ablate is None and sectors:
+        if sectors:  # per sector for the ablations too: side-looking cameras can only help at the sides
             row.update({f"NDS {name}": subset.nd_score for name, subset in result.sectors.items()})
         return row
 

@@ -291,6 +291,19 @@ def test_validation_rows_carry_the_camera_diagnostics_and_contribution(toy_run):
     assert 0 < float(row["val/camera/depth_entropy"]) <= 1
 
 
+def test_sector_contributions_are_the_sector_scores_with_and_without_the_camera(toy_run):
+    from fusion.inference import evaluate_submission, validation_metrics
+
+    root, store = toy_run
+    model, config = load_trained_model(str(root / "ga_hf" / "checkpoint.pt"))
+    dataset = StoreDataset(store, "toy_a", config)
+    row = validation_metrics(model, dataset, store, "toy_a", "kitti360", sectors=4)
+    ablated = evaluate_submission(predict_submission(model, dataset, progress=False, ablate="camera"), store, "toy_a",
+                                  "kitti360", sectors=4)
+    for name, subset in ablated.sectors.items():
+        assert row[f"camera_contribution/NDS {name}"] == pytest.approx(row[f"NDS {name}"] - subset.nd_score)
+
+
 # --- training recipes ---------------------------------------------------------------------------------------------
 
 def test_init_from_loads_exactly_the_matching_tensors(toy_run, capsys):
