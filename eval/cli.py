@@ -107,23 +107,30 @@ def _write_board(entries, config, out: Path) -> None:
     """Tables and plots of the ranked entries (pandas and matplotlib are imported only here)."""
     from eval.leaderboard import primary_metric
     from eval.plots import plot_pr_curves, plot_sectors, plot_tp_errors
-    from eval.tables import main_table, sector_table, to_html, to_markdown
+    from eval.tables import main_table, metric_definitions, sector_table, to_html, to_markdown
 
     table, better = main_table(entries, config)
     title = f"{config.name} leaderboard (ranked by {primary_metric(config)})"
-    atomic_write_text(out / "leaderboard.md", f"# {title}\n\n" + to_markdown(table, better))
-    atomic_write_text(out / "leaderboard.csv", table.to_csv(float_format="%.17g"))
-    atomic_write_text(out / "leaderboard.html", to_html(table, better, title))
+    notes = metric_definitions(config)
     sectors = sector_table(entries, config)
+    plots = [(f"precision-recall: {path.stem[3:]}", path.name) for path in plot_pr_curves(entries, config, out)]
+    plots.append(("mean TP errors", plot_tp_errors(entries, config, out).name))
+    pages = [("the leaderboard", "leaderboard.html")]
     if sectors is not None:
+        sectors = sectors.loc[table.index]  # the main table's order on every page
         sector_better = {c: True for c in sectors.columns}
         sector_title = f"Angular-stratified {primary_metric(config)} (%)"
+        pages.append(("by angular sector", "sectors.html"))
+        plots.append(("by angular sector (plot)", plot_sectors(sectors, primary_metric(config), out).name))
         atomic_write_text(out / "sectors.md", f"# {sector_title}\n\n" + to_markdown(sectors, sector_better, 2))
         atomic_write_text(out / "sectors.csv", sectors.to_csv(float_format="%.17g"))
-        atomic_write_text(out / "sectors.html", to_html(sectors, sector_better, sector_title, 2))
-        plot_sectors(sectors, primary_metric(config), out)
-    plot_pr_curves(entries, config, out)
-    plot_tp_errors(entries, config, out)
+        atomic_write_text(out / "sectors.html", to_html(sectors, sector_better, sector_title, 2,
+                                                        [f"{primary_metric(config)} in percent per sector of the "
+                                                         "ego frame's azimuth.", *notes], pages[:1] + plots))
+    atomic_write_text(out / "leaderboard.md", f"# {title}\n\n" + "\n\n".join(notes) + "\n\n"
+                      + to_markdown(table, better))
+    atomic_write_text(out / "leaderboard.csv", table.to_csv(float_format="%.17g"))
+    atomic_write_text(out / "leaderboard.html", to_html(table, better, title, notes=notes, links=pages[1:] + plots))
     print(to_markdown(table, better))
     print(f"wrote leaderboard tables and plots to {out}")
 

@@ -53,11 +53,12 @@ def sector_table(entries: Sequence[Entry], config: EvalConfig) -> pd.DataFrame |
 
 
 def _ranks(column: pd.Series, higher_is_better: bool, digits: int) -> dict[str, int]:
-    """{index: 1 or 2} for the best and second-best distinct finite values as displayed (rounded to ``digits``)."""
+    """{index: 1 or 2} for the best and second-best finite values as displayed (rounded to ``digits``), each only
+    where one method alone holds it: a tie is marked for nobody."""
     shown = {i: round(v, digits) for i, v in column.items() if math.isfinite(v)}
     values = sorted(set(shown.values()), reverse=higher_is_better)
-    place = {v: k + 1 for k, v in enumerate(values[:2])}
-    return {i: place[v] for i, v in shown.items() if v in place}
+    holders = {v: [i for i, w in shown.items() if w == v] for v in values[:2]}
+    return {found[0]: k + 1 for k, (v, found) in enumerate(holders.items()) if len(found) == 1}
 
 
 def _cell(value: float, digits: int) -> str:
@@ -79,8 +80,27 @@ def to_markdown(table: pd.DataFrame, better: dict[str, bool], digits: int = 3) -
     return "\n".join(lines) + "\n"
 
 
-def to_html(table: pd.DataFrame, better: dict[str, bool], title: str, digits: int = 3) -> str:
-    """A standalone HTML table; best in <b>, second in <u>."""
+SUBSCRIPTS = str.maketrans("0123456789", "₀₁₂₃₄₅₆₇₈₉")
+
+
+def metric_definitions(config: EvalConfig) -> list[str]:
+    """Sentences defining the leaderboard's columns for ``config``."""
+    labels = [TP_METRIC_LABELS[m] for m in config.tp_metrics]
+    weight = config.mean_ap_weight
+    return [f"NDS = ({weight:g}·mAP + Σ(1 − min(1, e)))/{2 * weight:g} over e in {{{', '.join(labels)}}}: "
+            f"NDS{str(int(weight)).translate(SUBSCRIPTS) if float(weight).is_integer() else ''} of the "
+            f"{config.name} configuration, computed as "
+            "nuscenes-devkit 1.2.0 computes it.",
+            "NDS₋ᵥ drops mAVE: (3·mAP + Σ(1 − min(1, e)))/6 over mATE, mASE, mAOE.",
+            "AP: mean over the match distances " + ", ".join(f"{d:g}" for d in config.dist_ths) + " m; errors "
+            f"(lower is better) at {config.dist_th_tp:g} m. Best in bold, second underlined, where one method alone "
+            "holds the place (ties are marked for nobody)."]
+
+
+def to_html(table: pd.DataFrame, better: dict[str, bool], title: str, digits: int = 3,
+            notes: Sequence[str] = (), links: Sequence[tuple[str, str]] = ()) -> str:
+    """A standalone HTML page: ``title`` as its heading, the ``notes`` paragraphs, the table (best in <b>, second in
+    <u>) and ``links`` ``(text, href)`` to the related pages and plots."""
     ranks = {c: _ranks(table[c], better.get(c, True), digits) for c in table.columns}
     head = "".join(f"<th>{html.escape(str(c))}</th>" for c in [table.index.name or ""] + list(table.columns))
     body = []
@@ -92,6 +112,11 @@ def to_html(table: pd.DataFrame, better: dict[str, bool], title: str, digits: in
             cells.append(f"<td><b>{text}</b></td>" if place == 1 else f"<td><u>{text}</u></td>" if place == 2
                          else f"<td>{text}</td>")
         body.append(f"<tr><th>{html.escape(str(name))}</th>{''.join(cells)}</tr>")
-    return (f"<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>{html.escape(title)}</title></head><body>\n"
-            f"<table border=\"1\">\n<thead><tr>{head}</tr></thead>\n<tbody>\n" + "\n".join(body)
-            + "\n</tbody>\n</table>\n</body></html>\n")
+    paragraphs = "".join(f"<p>{html.escape(note)}</p>\n" for note in notes)
+    listed = "".join(f"<li><a href=\"{html.escape(href)}\">{html.escape(text)}</a></li>" for text, href in links)
+    return (f"<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>{html.escape(title)}</title><style>"
+            "body{font-family:sans-serif;margin:1.5em}table{border-collapse:collapse}td,th{padding:3px 8px;"
+            "border:1px solid #ccc;text-align:right}th:first-child{text-align:left}</style></head><body>\n"
+            f"<h1>{html.escape(title)}</h1>\n{paragraphs}<table>\n<thead><tr>{head}</tr></thead>\n<tbody>\n"
+            + "\n".join(body) + "\n</tbody>\n</table>\n" + (f"<ul>{listed}</ul>\n" if listed else "")
+            + "</body></html>\n")

@@ -146,6 +146,28 @@ def test_leaderboard_tables_plots_and_cache(files, monkeypatch):
     assert (out / "leaderboard.md").read_text() == before
 
 
+def test_leaderboard_pages_have_a_heading_the_nds_definition_one_order_and_no_bold_on_ties(files):
+    """Two identical submissions tie everywhere: nothing is bold or underlined; the sectors page lists the methods
+    in the main table's order; the pages define their NDS and link every plot."""
+    folder, paths = files
+    out = folder / "board-ties"
+    assert cli.main(["leaderboard", "--gt", str(paths["gt"]), "--preset", "dur360bev", str(paths["a"]),
+                     str(paths["a"]), str(paths["b"]), "--names", "A,A again,B", "--sectors", "4",
+                     "--out", str(out)]) == 0
+    page = (out / "leaderboard.html").read_text()
+    assert "<h1>dur360bev leaderboard (ranked by NDS_3)</h1>" in page
+    assert "NDS = (3·mAP + Σ(1 − min(1, e)))/6 over e in {mATE, mASE, mAOE}: NDS₃ of the dur360bev" in page
+    assert "<b>" not in page.split("<tbody>")[1].split("<tr><th>B</th>")[0]  # A and A again tie: no bold
+    for plot in ["tp_errors.png", "sectors.png", "sectors.html", *(p.name for p in out.glob("pr_*.png"))]:
+        assert f'href="{plot}"' in page, plot
+    main_order = [line.split("|")[1].strip() for line in (out / "leaderboard.md").read_text().splitlines()
+                  if line.startswith("| A") or line.startswith("| B")]
+    sector_order = [line.split("|")[1].strip() for line in (out / "sectors.md").read_text().splitlines()
+                    if line.startswith("| A") or line.startswith("| B")]
+    assert main_order == sector_order and len(main_order) == 3
+    assert "<h1>Angular-stratified NDS_3 (%)</h1>" in (out / "sectors.html").read_text()
+
+
 def test_preset_command_prints_the_config(capsys):
     assert cli.main(["preset", "fisheye3dod"]) == 0
     config = json.loads(capsys.readouterr().out)
