@@ -19,7 +19,7 @@ class CameraConfig:
     ``frustum_z`` is the ``(z0, z1)`` slab (ego frame, metres) of lifted camera points kept by the splat, ``()`` for
     the BEV grid's LiDAR slab (BEVFusion gives its frustum its own, wider range); ``depth_loss_weight`` > 0 adds
     BEVDepth-style supervision of the depth distribution by LiDAR points seen through each pixel's ray (0 = off,
-    as in the paper)."""
+    as in the paper); ``backbone`` is the image trunk, ``resnet50`` or ``resnet18``."""
 
     input_size: tuple[int, int]
     num_cameras: int = 2
@@ -37,6 +37,7 @@ class CameraConfig:
     weights: str | None = None
     frustum_z: tuple[float, ...] = ()
     depth_loss_weight: float = 0.0
+    backbone: str = "resnet50"
 
     def z_slab(self, bev: "BEVConfig") -> tuple[float, float]:
         """``(z0, z1)`` of the lifted points the splat keeps."""
@@ -59,8 +60,11 @@ class CameraConfig:
 
 @dataclass(frozen=True)
 class LidarConfig:
-    """LiDAR stream: ``pillars`` (pure PyTorch, CPU default) or ``sparse_voxel`` (SECOND sparse encoder) on the
-    ``sparse_backend`` ``auto`` (spconv for CUDA inputs when importable, else pure PyTorch), ``spconv`` or ``torch``."""
+    """LiDAR stream: ``pillars`` (pure PyTorch, CPU default), ``sparse_voxel`` (SECOND sparse encoder) or
+    ``cylinder`` (Cylinder3D: cylindrical voxels, asymmetric sparse convolutions, ``cylinder_stages``; polar pillars
+    when empty) on the ``sparse_backend`` ``auto`` (spconv for CUDA inputs when importable, else pure PyTorch),
+    ``spconv`` or ``torch``. A ``cylinder`` stream gives a polar BEV of ``polar_rings`` x ``polar_sectors`` cells out
+    to ``polar_rho_max``."""
 
     encoder: str = "pillars"
     point_features: int = 4
@@ -69,6 +73,15 @@ class LidarConfig:
     stages: tuple[tuple[int, ...], ...] = ((16, 16, 32), (32, 32, 64), (64, 64, 128), (128, 128))
     max_voxels: int | None = None
     sparse_backend: str = "auto"
+    point_channels: tuple[int, ...] = (64, 128, 32)
+    cylinder_stages: tuple[int, ...] = (64, 128)
+    polar_rings: int = 64
+    polar_rho_max: float = 51.2
+    polar_sectors: int = 256
+
+    def polar_grid(self, bev: "BEVConfig") -> PolarGrid:
+        """The polar BEV grid of a ``cylinder`` stream (the LiDAR voxel slab of ``bev``)."""
+        return PolarGrid(0.0, self.polar_rho_max, self.polar_rings, self.polar_sectors, bev.z0, bev.z1)
 
 
 @dataclass(frozen=True)

@@ -74,7 +74,27 @@ VARIANTS = {
     "ga_hf_se": ("polar", "true", True, "se", "center", False),
     "ga_hf_gated": ("polar", "true", True, "gated", "center", False),
     "ga_hf_crossattn": ("polar", "true", True, "cross_attention", "center", False),
+    "cylinder3d": (None, None, True, None, "center", False),
+    "polar_bevfusion": ("polar", "true", True, "concat", "center", True),
+    "dal": ("cartesian", "true", True, "concat", "dal", False),
+    "dap_bevdet_large": ("polar", "true", False, None, "center", True),
+    "fisheye_bevdet": ("cartesian", "true", False, None, "transfusion", False),
+    "dap_bevdet_r18": ("polar", "true", False, None, "center", True),
 }
+# what the rows above leave at the defaults (docs/model.md §2): the LiDAR encoder (``cylinder``: Cylinder3D's
+# asymmetric sparse encoder at every size; ``polar``: polar pillars at the CPU sizes, Cylinder3D's encoder at full),
+# the image backbone, the number of cameras, an input larger than the crop and mean pooling in the splat
+EXTRAS = {
+    "cylinder3d": {"lidar": "cylinder"},
+    "polar_bevfusion": {"lidar": "polar"},
+    "dap_bevdet_large": {"image_scale": 2},
+    "fisheye_bevdet": {"backbone": "resnet18", "cameras": 4, "mean_pool": True},
+    "dap_bevdet_r18": {"backbone": "resnet18", "cameras": 4},
+}
+# Cylinder3D's encoder per size: point-MLP widths, down-sampling stages, voxel height (z layers / 4 remain)
+CYLINDER = {"tiny": {"point_channels": (16, 8), "cylinder_stages": (8, 16), "voxel_z": 2.0},
+            "small": {"point_channels": (32, 16), "cylinder_stages": (16, 32), "voxel_z": 1.0},
+            "full": {"point_channels": (64, 128, 32), "cylinder_stages": (64, 128), "voxel_z": 0.5}}
 
 
 # training recipe per size: the paper's lr 1e-4 with a 500-step warm-up suits its 20-epoch runs; the CPU sizes train
@@ -87,9 +107,20 @@ TRAINING = {"tiny": {"lr": 1e-3, "warmup_steps": 10, "precise_bn_batches": 4, "i
             "full": {"lr": 1e-4, "warmup_steps": 500, "precise_bn_batches": 0, "image_rotation": math.radians(5.4)}}
 
 
-def _input_size(crop: tuple[int, int], scale: int) -> tuple[int, int]:
+def _input_size(crop: tuple[int, int], scale: float) -> tuple[int, int]:
     """Crop scaled down by ``scale``, rounded down to the feature stride 16."""
-    return tuple(max(16, (side // scale) // 16 * 16) for side in crop)
+    return tuple(max(16, int(side / scale) // 16 * 16) for side in crop)
+
+
+def _lidar(kind: str | None, size: str, preset: dict, rings: int, rho_max: float, sectors: int) -> LidarConfig:
+    """The LiDAR stream: pillars (CPU sizes) or SECOND (full), or a cylindrical partition on the polar grid."""
+    if kind is None:
+        return LidarConfig("sparse_voxel") if size == "full" else LidarConfig("pillars",
+                                                                             pillar_channels=preset["pillars"])
+    polar = {"polar_rings": rings, "polar_rho_max": rho_max, "polar_sectors": sectors}
+    if kind == "polar" and size != "full":
+        return LidarConfig("cylinder", point_channels=preset["pillars"], cylinder_stages=(), **polar)
+    return LidarConfig("cylinder", **CYLINDER[size], **polar)
 
 
 def build_config(name: str, dataset: str, size: str) -> DetectorConfig:
@@ -101,8 +132,13 @@ def build_config(name: str, dataset: str, size: str) -> DetectorConfig:
     if size not in SIZES:
         raise ValueError(f"unknown size {size!r}; choose from {', '.join(SIZES)}")
     grid_kind, ray_model, with_lidar, fusion, head_kind, decode_in_polar = VARIANTS[name]
+    extras = EXTRAS.get(name, {})
     data, preset = DATASETS[dataset], SIZES[size]
     bev = BEVConfig(data["half_range"] / preset["range_scale"], data["cell"] * preset["cell_scale"])
+    rings, rho_max = 64, 64 * data["cell"]
+    if size != "full":  # rings that reach the grid corners, an even number for the stride-2 polar decoder
+        rings = 2 * math.ceil(bev.half_range * math.sqrt(2) / bev.cell / 2)
+        rho_max = rings * bev.cell
 
     camera = None
     if grid_kind is not None:
@@ -110,20 +146,17 @@ def build_config(name: str, dataset: str, size: str) -> DetectorConfig:
         if preset["depth_step"] is not None:
             step = preset["depth_step"]
             stop = start + step * math.ceil(bev.half_range * math.sqrt(2) / step)
-        rings, rho_max = 64, 64 * data["cell"]
-        if size != "full":  # rings that reach the grid corners, an even number for the stride-2 polar decoder
-            rings = 2 * math.ceil(bev.half_range * math.sqrt(2) / bev.cell / 2)
-            rho_max = rings * bev.cell
-        camera = CameraConfig(_input_size(data["crop"], preset["scale"]), 2, preset["width"], preset["fpn"],
-                              preset["cam_bev"], (start, stop, step), grid_kind, rings, rho_max, preset["sectors"],
-                              ray_model, decode_in_polar)
+        camera = CameraConfig(_input_size(data["crop"], preset["scale"] / extras.get("image_scale", 1)),
+                              extras.get("cameras", 2), preset["width"], preset["fpn"], preset["cam_bev"],
+                              (start, stop, step), grid_kind, rings, rho_max, preset["sectors"], ray_model,
+                              decode_in_polar, extras.get("mean_pool", False),
+                              backbone=extras.get("backbone", "resnet50"))
     lidar = None
     if with_lidar:
-        lidar = LidarConfig("sparse_voxel") if size == "full" else LidarConfig("pillars",
-                                                                              pillar_channels=preset["pillars"])
+        lidar = _lidar(extras.get("lidar"), size, preset, rings, rho_max, preset["sectors"])
     tasks, radii = (data["tasks"], data["nms_radius"]) if size == "full" else (data["cpu_tasks"], data["cpu_nms_radius"])
     head = HeadConfig(head_kind, tasks, radii, preset["shared"], preset["proposals"],
-                      preset["hidden"], preset["heads"], preset["ffn"], 0.1 if head_kind == "center" else 0.0)
+                      preset["hidden"], preset["heads"], preset["ffn"], 0.0 if head_kind == "transfusion" else 0.1)
     return DetectorConfig(name, dataset, size, data["classes"], data["velocity"], bev, head, preset["decoder"],
                           camera, lidar, fusion, preset["fused"])
 

@@ -3,9 +3,13 @@
 Data flow (optional streams by config)::
 
     images -> ImageBackbone -> LiftSplat (polar | Cartesian) [-> PolarToCartesian]  -> camera BEV
-    points -> PillarEncoder | SparseVoxelEncoder                                     -> LiDAR BEV
+    points -> PillarEncoder | SparseVoxelEncoder | CylinderEncoder (polar)            -> LiDAR BEV
     camera BEV, LiDAR BEV -> CameraLidarFuser (concat | se | gated | cross_attention | da_wcm)
-    -> SECOND + SECONDFPN -> CenterHead | TransFusionHead
+    -> SECOND + SECONDFPN [-> PolarToCartesian] -> CenterHead | TransFusionHead | DALHead
+
+When every stream present is polar (DAP-BEVDet, Cylinder3D, PolarBEVFusion), fusion and the decoder run on the
+polar grid with circular azimuth padding and the decoded map is warped to the Cartesian grid of the head. DAL's head
+reads the decoded fused map and the one decoded with the camera BEV zeroed, stacked along channels.
 
 In training mode ``forward(batch)`` returns a dict of losses (plus ``"total"``); in eval mode it returns per
 sample ``{"boxes": [K, 9], "scores": [K], "labels": [K]}`` in the ego frame. ``ablate = "camera"`` or ``"lidar"``
@@ -25,8 +29,10 @@ from fusion.geometry.depth_targets import depth_targets
 from fusion.models.bev_backbone import SECOND, SECONDFPN
 from fusion.models.fusers import CameraLidarFuser
 from fusion.models.heads.center_head import CenterHead
+from fusion.models.heads.dal import DALHead
 from fusion.models.heads.transfusion_head import TransFusionHead
 from fusion.models.image_backbone import ImageBackbone
+from fusion.models.lidar.cylinder import CylinderEncoder
 from fusion.models.lidar.pillars import PillarEncoder
 from fusion.models.lidar.sparse_voxel import SparseVoxelEncoder
 from fusion.models.view_transform import LiftSplat
@@ -57,7 +63,7 @@ class Detector(nn.Module):
         self.image_backbone = self.view_transform = self.warp = None
         if config.camera is not None:
             cam = config.camera
-            self.image_backbone = ImageBackbone(cam.backbone_width, cam.fpn_channels, cam.weights)
+            self.image_backbone = ImageBackbone(cam.backbone_width, cam.fpn_channels, cam.weights, cam.backbone)
             lift_grid = cam.lift_grid(config.bev)
             polar = lift_grid if cam.grid == "polar" else None
             depth_kind = "z" if cam.ray_model == "pinhole" else "range"
@@ -74,8 +80,13 @@ class Detector(nn.Module):
             elif lidar.encoder == "sparse_voxel":
                 self.lidar_encoder = SparseVoxelEncoder(lidar.point_features, grid, lidar.voxel_z, lidar.stages,
                                                         lidar.max_voxels, lidar.sparse_backend)
+            elif lidar.encoder == "cylinder":
+                self.lidar_encoder = CylinderEncoder(lidar.point_features, lidar.polar_grid(config.bev), lidar.voxel_z,
+                                                     lidar.point_channels, lidar.cylinder_stages, lidar.sparse_backend)
+                self._check_polar_streams()
             else:
-                raise ValueError(f"field 'lidar.encoder': unknown LiDAR encoder {lidar.encoder!r} (pillars, sparse_voxel)")
+                raise ValueError(f"field 'lidar.encoder': unknown LiDAR encoder {lidar.encoder!r} "
+                                 "(pillars, sparse_voxel, cylinder)")
             lidar_channels = self.lidar_encoder.out_channels
         if not camera_channels and not lidar_channels:
             raise ValueError(f"config {config.name!r} has neither a camera nor a LiDAR stream")
@@ -90,7 +101,7 @@ class Detector(nn.Module):
         self.decoder = SECOND(bev_channels, dec.channels, dec.layers, dec.strides)
         self.neck = SECONDFPN(dec.channels, dec.fpn_channels, dec.upsample)
         # azimuth columns wrapped around each side of a polar decoder: its receptive field, rounded up to the strides
-        depth = sum((count + 1) * stride for count, stride in zip(dec.layers, dec.strides))
+        depth = sum((count + 1) * stride for count, stride in zip(dec.layers, dec.strides)) + (self.fuser is not None)
         step = max(dec.strides) * max(dec.upsample)
         self.azimuth_pad = step * -(-depth // step)
         head = config.head
@@ -98,17 +109,36 @@ class Detector(nn.Module):
             self.head = CenterHead(self.neck.out_channels, config.class_names, head.tasks, grid, config.with_velocity,
                                    head.shared_channels, nms_radius=head.nms_radius,
                                    score_threshold=head.score_threshold)
+        elif head.kind == "dal":
+            self.head = DALHead(self.neck.out_channels, config.class_names, head.tasks, grid, config.with_velocity,
+                                head.shared_channels, nms_radius=head.nms_radius, score_threshold=head.score_threshold)
         elif head.kind == "transfusion":
             self.head = TransFusionHead(self.neck.out_channels, config.class_names, grid, config.with_velocity,
                                         head.num_proposals, head.hidden, head.attention_heads, head.ffn,
                                         score_threshold=head.score_threshold)
         else:
-            raise ValueError(f"field 'head.kind': unknown head {head.kind!r} (center, transfusion)")
+            raise ValueError(f"field 'head.kind': unknown head {head.kind!r} (center, transfusion, dal)")
+        if head.kind == "dal" and self.fuser is None:
+            raise ValueError(f"config {config.name!r}: head 'dal' needs both a camera and a LiDAR stream")
+
+    def _check_polar_streams(self) -> None:
+        """A polar LiDAR stream warps its decoded BEV alone, or meets a camera lifted onto the same polar grid."""
+        polar = self.lidar_encoder.grid
+        camera = self.config.camera
+        if camera is None:
+            self.warp = PolarToCartesian(polar, self.grid)
+        elif not (camera.grid == "polar" and camera.decode_in_polar and camera.polar_grid(self.config.bev) == polar):
+            raise ValueError(f"config {self.config.name!r}: a cylinder LiDAR stream fuses only with a camera lifted onto"
+                             " the same polar grid and decoded in polar (camera.decode_in_polar)")
 
     @property
     def decodes_in_polar(self) -> bool:
-        return self.config.camera is not None and self.config.camera.decode_in_polar and self.warp is not None \
-            and self.lidar_encoder is None
+        """Fusion and the decoder run on the polar grid: every stream present is polar."""
+        camera_polar = self.config.camera is not None and self.config.camera.decode_in_polar and self.warp is not None
+        lidar_polar = getattr(self.lidar_encoder, "polar", False)
+        if self.lidar_encoder is None:
+            return camera_polar
+        return lidar_polar and (self.config.camera is None or camera_polar)
 
     def camera_stream(self, batch: Batch) -> CameraStream:
         """Camera BEV on the view transform's grid (polar or Cartesian), with its depth logits and splat index."""
@@ -136,14 +166,24 @@ class Detector(nn.Module):
             lidar = self.lidar_encoder(batch.points, batch.point_batch, batch.batch_size)
             if self.ablate == "lidar":
                 lidar = torch.zeros_like(lidar)
+        decoded = self._decode(camera, lidar)
+        if self.config.head.kind == "dal":  # regression reads the map decoded without the camera
+            decoded = torch.cat([decoded, self._decode(torch.zeros_like(camera), lidar)], dim=1)
+        return decoded
+
+    def _decode(self, camera: torch.Tensor | None, lidar: torch.Tensor | None) -> torch.Tensor:
+        """Fused (or single-stream) BEV -> decoded Cartesian BEV ``[B, C, ny, nx]``."""
+        polar = self.decodes_in_polar
+        pad = self.azimuth_pad  # polar convolutions see across the +-pi seam: circular padding in azimuth
+        wrap = lambda x: None if x is None else torch.cat([x[..., -pad:], x, x[..., :pad]], dim=-1)  # noqa: E731
+        if polar:
+            camera, lidar = wrap(camera), wrap(lidar)
         if camera is not None and lidar is not None:
             x = self.fuser(camera, lidar)
         else:
             x = camera if camera is not None else lidar
-        if not self.decodes_in_polar:
+        if not polar:
             return self.neck(self.decoder(x))
-        pad = self.azimuth_pad  # convolutions see across the +-pi seam: circular padding in azimuth
-        x = torch.cat([x[..., -pad:], x, x[..., :pad]], dim=-1)
         return self.warp(self.neck(self.decoder(x))[..., pad:-pad])
 
     def spatial_attention(self) -> torch.Tensor | None:

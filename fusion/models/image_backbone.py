@@ -1,4 +1,4 @@
-"""ResNet-50 image backbone (torchvision) and an FPN neck fusing C4 and upsampled C5 at stride 16."""
+"""ResNet-50 or ResNet-18 image backbone (torchvision) and an FPN neck fusing C4 and upsampled C5 at stride 16."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -7,19 +7,26 @@ import torch
 import torch.nn.functional as F
 import torchvision
 from torch import nn
-from torchvision.models.resnet import Bottleneck
+from torchvision.models.resnet import BasicBlock, Bottleneck
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 
 
-def resnet50_trunk(width: int = 64) -> nn.Module:
-    """ResNet-50 layout (3, 4, 6, 3 bottlenecks) with base width ``width``; 64 is torchvision's ``resnet50``.
+# trunk name: (torchvision constructor, residual block, blocks per stage)
+TRUNKS = {"resnet50": (torchvision.models.resnet50, Bottleneck, (3, 4, 6, 3)),
+          "resnet18": (torchvision.models.resnet18, BasicBlock, (2, 2, 2, 2))}
+
+
+def resnet_trunk(width: int = 64, name: str = "resnet50") -> nn.Module:
+    """ResNet-50 layout (3, 4, 6, 3 bottlenecks; ``name="resnet18"``: 2, 2, 2, 2 basic blocks) with base width
+    ``width``; 64 is torchvision's ``resnet50`` / ``resnet18``.
 
     Returned modules keep torchvision's names (``conv1, bn1, layer1..4``), so its state dicts load into width 64.
     """
+    constructor, block, stages = TRUNKS[name]
     if width == 64:
-        trunk = torchvision.models.resnet50(weights=None)
+        trunk = constructor(weights=None)
     else:
         trunk = nn.Module()
         trunk.conv1 = nn.Conv2d(3, width, 7, 2, 3, bias=False)
@@ -27,14 +34,16 @@ def resnet50_trunk(width: int = 64) -> nn.Module:
         trunk.relu = nn.ReLU(inplace=True)
         trunk.maxpool = nn.MaxPool2d(3, 2, 1)
         inplanes = width
-        for index, (blocks, stride) in enumerate(zip((3, 4, 6, 3), (1, 2, 2, 2))):
+        for index, (blocks, stride) in enumerate(zip(stages, (1, 2, 2, 2))):
             planes = width * 2**index
-            downsample = nn.Sequential(nn.Conv2d(inplanes, planes * 4, 1, stride, bias=False),
-                                       nn.BatchNorm2d(planes * 4))
-            layers = [Bottleneck(inplanes, planes, stride, downsample)]
-            layers += [Bottleneck(planes * 4, planes) for _ in range(blocks - 1)]
+            out = planes * block.expansion
+            downsample = None
+            if stride != 1 or inplanes != out:
+                downsample = nn.Sequential(nn.Conv2d(inplanes, out, 1, stride, bias=False), nn.BatchNorm2d(out))
+            layers = [block(inplanes, planes, stride, downsample)]
+            layers += [block(out, planes) for _ in range(blocks - 1)]
             setattr(trunk, f"layer{index + 1}", nn.Sequential(*layers))
-            inplanes = planes * 4
+            inplanes = out
     for unused in ("avgpool", "fc"):
         if hasattr(trunk, unused):
             delattr(trunk, unused)
@@ -45,23 +54,28 @@ class ImageBackbone(nn.Module):
     """RGB images ``[B, N, 3, H, W]`` in [0, 1] -> features ``[B, N, C, H/16, W/16]``.
 
     Args:
-        width: ResNet-50 base width (64 = the real ResNet-50).
+        width: ResNet base width (64 = the real ResNet-50 / ResNet-18).
         out_channels: FPN channels C.
-        weights: optional local torchvision ResNet-50 state-dict file (never downloaded); loaded with
+        weights: optional local torchvision state-dict file of the same trunk (never downloaded); loaded with
             ``weights_only=True``.
+        trunk: ``resnet50`` or ``resnet18``.
     """
 
     stride = 16
 
-    def __init__(self, width: int = 64, out_channels: int = 256, weights: str | Path | None = None):
+    def __init__(self, width: int = 64, out_channels: int = 256, weights: str | Path | None = None,
+                 trunk: str = "resnet50"):
         super().__init__()
-        self.trunk = resnet50_trunk(width)
+        if trunk not in TRUNKS:
+            raise ValueError(f"field 'camera.backbone': unknown image backbone {trunk!r} ({', '.join(TRUNKS)})")
+        self.trunk = resnet_trunk(width, trunk)
+        expansion = TRUNKS[trunk][1].expansion
         if weights is not None:
             state = torch.load(weights, map_location="cpu", weights_only=True)
             state = {k: v for k, v in state.items() if not k.startswith("fc.")}
             self.trunk.load_state_dict(state)
-        self.lateral4 = nn.Conv2d(width * 16, out_channels, 1)
-        self.lateral5 = nn.Conv2d(width * 32, out_channels, 1)
+        self.lateral4 = nn.Conv2d(width * 4 * expansion, out_channels, 1)
+        self.lateral5 = nn.Conv2d(width * 8 * expansion, out_channels, 1)
         self.output = nn.Conv2d(out_channels, out_channels, 3, padding=1)
         self.out_channels = out_channels
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)

@@ -38,6 +38,21 @@ def lateral_rig(height: int, width: int, focal: float, mount_height: float = 1.5
     return rays.expand(2, -1, -1, -1).clone(), valid.expand(2, -1, -1).clone(), cam_to_ego
 
 
+def surround_rig(height: int, width: int, focal: float, mount_height: float = 1.5):
+    """Four fisheyes looking front (+x), left (+y), back (-x) and right (-y), Fisheye3DOD's layout: rays
+    ``[4, h, w, 3]``, valid ``[4, h, w]``, cam_to_ego ``[4, 4, 4]``."""
+    rays, valid = equidistant_rays(height, width, focal)
+    transforms = []
+    for yaw in (0.0, math.pi / 2, math.pi, -math.pi / 2):
+        forward = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+        right = np.array([math.sin(yaw), -math.cos(yaw), 0.0])
+        transform = np.eye(4)
+        transform[:3, :3] = np.stack([right, [0.0, 0.0, -1.0], forward], axis=1)  # camera x, y, z in ego axes
+        transform[:3, 3] = [*(0.5 * forward[:2]), mount_height]
+        transforms.append(transform)
+    return rays.expand(4, -1, -1, -1).clone(), valid.expand(4, -1, -1).clone(), torch.from_numpy(np.stack(transforms))
+
+
 
 def pinhole_rays(height: int, width: int, focal: float):
     """Unit rays ``[h, w, 3]`` of an ideal centred pinhole camera (all valid)."""
@@ -58,11 +73,12 @@ def synthetic_batch(config, batch_size: int = 2, boxes_per_sample: int = 3, poin
         width, height = config.camera.input_size
         fw, fh = width // 16, height // 16
         focal = fw / math.radians(190.0)
-        rays, valid, cam_to_ego = lateral_rig(fh, fw, focal)
+        cameras = config.camera.num_cameras
+        rays, valid, cam_to_ego = (surround_rig if cameras == 4 else lateral_rig)(fh, fw, focal)
         if config.camera.ray_model == "pinhole":
             rays_one, valid_one = pinhole_rays(fh, fw, focal)
-            rays, valid = rays_one.expand(2, -1, -1, -1).clone(), valid_one.expand(2, -1, -1).clone()
-        batch.images = torch.rand(batch_size, 2, 3, height, width, generator=g)
+            rays, valid = rays_one.expand(cameras, -1, -1, -1).clone(), valid_one.expand(cameras, -1, -1).clone()
+        batch.images = torch.rand(batch_size, cameras, 3, height, width, generator=g)
         batch.rays = rays.float().expand(batch_size, -1, -1, -1, -1).clone()
         batch.ray_valid = valid.expand(batch_size, -1, -1, -1).clone()
         batch.cam_to_ego = cam_to_ego.float().expand(batch_size, -1, -1, -1).clone()
