@@ -3,6 +3,8 @@
     evalkit evaluate --gt GT --pred PRED.json --preset NAME [--config CFG.json] [--split NAME] [--sectors 4]
                      [--range-bands 0,20,40,inf] [--class-rule all|with_gt] [--out DIR]
     evalkit leaderboard --gt GT --preset NAME SUBMISSION... --out DIR [--names A,B,...] [--sectors 4]
+                        [--layout paper-kitti360|paper-cross-dataset|paper-polar-ablation|paper-fusion-ablation|
+                                  paper-sectors]
     evalkit preset NAME
 
 GT is a ground-truth JSON file or a nuScenes store directory (with ``--split``).  Bad input: one line on stderr, exit 2.
@@ -19,6 +21,7 @@ from calibkit.cli_support import ArgumentParser, atomic_write_text, run_cli
 from eval.api import evaluate, load_ground_truth, resolve_config
 from eval.errors import EvalInputError
 from eval.ingest import check_coverage, read_submission
+from eval.paper_tables import LAYOUTS
 from eval.presets import PRESET_NAMES
 from eval.report import dumps, format_summary, write_evaluation
 from eval.subsets import RangeBands, Sectors
@@ -68,6 +71,9 @@ def build_parser() -> ArgumentParser:
     board.add_argument("--names", help="comma-separated method names (default: file stems)")
     board.add_argument("--out", required=True, help="folder for tables and plots")
     board.add_argument("--cache", help="cache folder for per-submission results (default: OUT/.cache)")
+    board.add_argument("--layout", choices=LAYOUTS, help="write OUT/LAYOUT.md/.csv/.html in the layout of one of the "
+                       "paper's tables instead of the ranked tables and plots (rows by method name: fusionkit config "
+                       "names get the paper's labels)")
     show = commands.add_parser("preset", help="print a preset's configuration as JSON")
     show.add_argument("name", choices=PRESET_NAMES)
     return parser
@@ -99,7 +105,13 @@ def _leaderboard(args) -> int:
     cache = Path(args.cache) if args.cache else out / ".cache"
     entries = evaluate_submissions(gt, args.submissions, config, _sectors(args.sectors), cache, args.class_rule,
                                    names)
-    _write_board(entries, config, out)
+    if args.layout:
+        from eval.paper_tables import write_layout
+
+        print(write_layout(args.layout, entries, config, out))
+        print(f"wrote {out / args.layout}.md, .csv and .html")
+    else:
+        _write_board(entries, config, out)
     return 0
 
 
