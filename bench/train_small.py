@@ -1,7 +1,7 @@
 """The paper's comparisons on a CPU budget, with seeds: LiDAR-only, fusion and camera-only detectors trained the same
 way on the same cropped KITTI-360 replica, with the camera stream's health measured in every run.
 
-    python bench/train_small.py [--models centerpoint ga_hf_c bevfusion dap_bevdet bevdet] [--seeds 3]
+    python bench/train_small.py [--models CONFIG ...] [--seeds 3]
         [--steps 400] [--recipe camera|paper] [--jobs 2] [--data STORE] [--out bench-output/train_small]
 
 Without ``--data`` it synthesises a KITTI-360 replica (160 frames at half scale, seed 0: one 80-frame scene for
@@ -83,7 +83,7 @@ def run(name: str, seed: int, args) -> dict:
     torch.set_num_threads(1)
     recipe = RECIPES[args.recipe]
     config = build_config("centerpoint" if name == STAGE_ONE else name, args.dataset, args.size)
-    if config.camera is not None and recipe["config"]:
+    if config.camera is not None and config.camera.grid != "rays" and recipe["config"]:  # CMT lifts no depth
         config = dataclasses.replace(config, camera=dataclasses.replace(config.camera, **recipe["config"]))
     preset = TRAINING[args.size]
     dataset = StoreDataset(args.data, args.train_split, config, augment=Augmentation())
@@ -211,7 +211,10 @@ def _plot(summary: list[dict], path: Path) -> None:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--models", nargs="+", default=list(MODELS))
+    from fusion.configs import VARIANTS
+
+    parser.add_argument("--models", nargs="+", default=list(MODELS), choices=list(VARIANTS), metavar="CONFIG",
+                        help=f"named configs to train (any of {', '.join(VARIANTS)}; default: {' '.join(MODELS)})")
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--steps", type=int, default=400)
     parser.add_argument("--batch-size", type=int, default=2)

@@ -358,7 +358,7 @@ def _test(args) -> int:
     atomic_write_text(args.out, json.dumps(submission))
     count = sum(len(boxes) for boxes in submission["results"].values())
     print(f"{len(submission['results'])} samples, {count} boxes -> {args.out}")
-    if config.camera is not None:
+    if model.view_transform is not None:  # depth diagnostics of a lifted camera (CMT lifts none)
         figures = camera_diagnostics(model, dataset, args.batch_size, args.device)
         print(f"camera depth: entropy {figures['depth_entropy']:.3f}  median error {figures['depth_error']:.2f} m "
               f"(best constant {figures['depth_error_constant']:.2f} m, ratio {figures['depth_error_ratio']:.2f})  "

@@ -13,8 +13,9 @@ from fusion.geometry.grids import CartesianGrid, PolarGrid
 
 @dataclass(frozen=True)
 class CameraConfig:
-    """Camera stream. ``input_size`` is ``(w, h)`` of the network input; ``grid`` is ``polar`` or ``cartesian``;
-    ``ray_model`` is ``true`` (the camera's own model, range depth) or ``pinhole`` (its pinhole approximation,
+    """Camera stream. ``input_size`` is ``(w, h)`` of the network input; ``grid`` is ``polar``, ``cartesian`` or
+    ``rays`` (no lifting: image tokens at their rays for the CMT head); ``ray_model`` is ``true`` (the camera's own
+    model, range depth) or ``pinhole`` (its pinhole approximation,
     z-depth); ``decode_in_polar`` runs the BEV decoder on the polar grid and warps its output (camera-only).
     ``frustum_z`` is the ``(z0, z1)`` slab (ego frame, metres) of lifted camera points kept by the splat, ``()`` for
     the BEV grid's LiDAR slab (BEVFusion gives its frustum its own, wider range); ``depth_loss_weight`` > 0 adds
@@ -109,7 +110,8 @@ class DecoderConfig:
 
 @dataclass(frozen=True)
 class HeadConfig:
-    """``center`` (CenterPoint) or ``transfusion``; ``tasks`` groups class names (CenterPoint only)."""
+    """``center`` (CenterPoint), ``transfusion``, ``dal`` (CenterPoint with DAL's split) or ``cmt`` (CMT's query
+    decoder, ``decoder_layers`` layers); ``tasks`` groups class names (CenterPoint and DAL)."""
 
     kind: str = "center"
     tasks: tuple[tuple[str, ...], ...] = ()
@@ -120,6 +122,7 @@ class HeadConfig:
     attention_heads: int = 8
     ffn: int = 256
     score_threshold: float = 0.1
+    decoder_layers: int = 6
 
 
 @dataclass(frozen=True)

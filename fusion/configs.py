@@ -50,14 +50,14 @@ SIZES = {
     "tiny": {"scale": 4, "range_scale": 4, "cell_scale": 1, "width": 8, "fpn": 32, "cam_bev": 16, "depth_step": 1.5,
              "sectors": 32, "pillars": (16,), "fused": 16,
              "decoder": DecoderConfig((16, 32), (1, 1), (1, 2), (32, 32), (1, 2)), "shared": 16,
-             "proposals": 50, "hidden": 32, "heads": 4, "ffn": 64},
+             "proposals": 50, "hidden": 32, "heads": 4, "ffn": 64, "query_layers": 1},
     "small": {"scale": 2, "range_scale": 1, "cell_scale": 2, "width": 16, "fpn": 64, "cam_bev": 32, "depth_step": 2.0,
               "sectors": 64, "pillars": (32,), "fused": 32,
               "decoder": DecoderConfig((32, 64), (2, 2), (1, 2), (64, 64), (1, 2)), "shared": 32,
-              "proposals": 100, "hidden": 64, "heads": 4, "ffn": 128},
+              "proposals": 100, "hidden": 64, "heads": 4, "ffn": 128, "query_layers": 2},
     "full": {"scale": 1, "range_scale": 1, "cell_scale": 1, "width": 64, "fpn": 256, "cam_bev": 80, "depth_step": None,
              "sectors": 256, "pillars": None, "fused": 256, "decoder": DecoderConfig(),
-             "shared": 64, "proposals": 200, "hidden": 128, "heads": 8, "ffn": 256},
+             "shared": 64, "proposals": 200, "hidden": 128, "heads": 8, "ffn": 256, "query_layers": 6},
 }
 
 # name: (camera grid, ray model, LiDAR, fusion, head, decode in polar)
@@ -80,6 +80,8 @@ VARIANTS = {
     "dap_bevdet_large": ("polar", "true", False, None, "center", True),
     "fisheye_bevdet": ("cartesian", "true", False, None, "transfusion", False),
     "dap_bevdet_r18": ("polar", "true", False, None, "center", True),
+    "cmt_l": (None, None, True, None, "cmt", False),
+    "cmt": ("rays", "true", True, None, "cmt", False),
 }
 # what the rows above leave at the defaults (docs/model.md §2): the LiDAR encoder (``cylinder``: Cylinder3D's
 # asymmetric sparse encoder at every size; ``polar``: polar pillars at the CPU sizes, Cylinder3D's encoder at full),
@@ -156,7 +158,8 @@ def build_config(name: str, dataset: str, size: str) -> DetectorConfig:
         lidar = _lidar(extras.get("lidar"), size, preset, rings, rho_max, preset["sectors"])
     tasks, radii = (data["tasks"], data["nms_radius"]) if size == "full" else (data["cpu_tasks"], data["cpu_nms_radius"])
     head = HeadConfig(head_kind, tasks, radii, preset["shared"], preset["proposals"],
-                      preset["hidden"], preset["heads"], preset["ffn"], 0.0 if head_kind == "transfusion" else 0.1)
+                      preset["hidden"], preset["heads"], preset["ffn"],
+                      0.0 if head_kind in ("transfusion", "cmt") else 0.1, preset["query_layers"])
     return DetectorConfig(name, dataset, size, data["classes"], data["velocity"], bev, head, preset["decoder"],
                           camera, lidar, fusion, preset["fused"])
 

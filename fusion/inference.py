@@ -95,7 +95,7 @@ def validation_metrics(model: Detector, dataset, store: str | Path, split: str, 
         for stream in ("camera", "lidar"):
             ablated = metrics(stream)
             row.update({f"{stream}_contribution/{key}": row[key] - value for key, value in ablated.items()})
-    if model.image_backbone is not None:
+    if model.view_transform is not None:  # depth diagnostics of a lifted camera (CMT lifts none)
         row.update({f"camera/{key}": value for key, value in
                     camera_diagnostics(model, dataset, batch_size, device).items()})
     return row

@@ -3,9 +3,10 @@
 Data flow (optional streams by config)::
 
     images -> ImageBackbone -> LiftSplat (polar | Cartesian) [-> PolarToCartesian]  -> camera BEV
+           (CMT: ImageBackbone -> image tokens at their rays, straight into the CMTHead)
     points -> PillarEncoder | SparseVoxelEncoder | CylinderEncoder (polar)            -> LiDAR BEV
     camera BEV, LiDAR BEV -> CameraLidarFuser (concat | se | gated | cross_attention | da_wcm)
-    -> SECOND + SECONDFPN [-> PolarToCartesian] -> CenterHead | TransFusionHead | DALHead
+    -> SECOND + SECONDFPN [-> PolarToCartesian] -> CenterHead | TransFusionHead | DALHead | CMTHead
 
 When every stream present is polar (DAP-BEVDet, Cylinder3D, PolarBEVFusion), fusion and the decoder run on the
 polar grid with circular azimuth padding and the decoded map is warped to the Cartesian grid of the head. DAL's head
@@ -29,6 +30,7 @@ from fusion.geometry.depth_targets import depth_targets
 from fusion.models.bev_backbone import SECOND, SECONDFPN
 from fusion.models.fusers import CameraLidarFuser
 from fusion.models.heads.center_head import CenterHead
+from fusion.models.heads.cmt import CMTHead
 from fusion.models.heads.dal import DALHead
 from fusion.models.heads.transfusion_head import TransFusionHead
 from fusion.models.image_backbone import ImageBackbone
@@ -64,6 +66,8 @@ class Detector(nn.Module):
         if config.camera is not None:
             cam = config.camera
             self.image_backbone = ImageBackbone(cam.backbone_width, cam.fpn_channels, cam.weights, cam.backbone)
+        if config.camera is not None and config.camera.grid != "rays":
+            cam = config.camera
             lift_grid = cam.lift_grid(config.bev)
             polar = lift_grid if cam.grid == "polar" else None
             depth_kind = "z" if cam.ray_model == "pinhole" else "range"
@@ -112,14 +116,26 @@ class Detector(nn.Module):
         elif head.kind == "dal":
             self.head = DALHead(self.neck.out_channels, config.class_names, head.tasks, grid, config.with_velocity,
                                 head.shared_channels, nms_radius=head.nms_radius, score_threshold=head.score_threshold)
+        elif head.kind == "cmt":
+            image_channels = config.camera.fpn_channels if self.image_backbone is not None else 0
+            self.head = CMTHead(self.neck.out_channels, config.class_names, grid, config.with_velocity,
+                                head.num_proposals, head.hidden, head.attention_heads, head.ffn, head.decoder_layers,
+                                score_threshold=head.score_threshold, image_channels=image_channels,
+                                depth_bins=config.camera.depth_bins if image_channels else (1.0, 61.0, 4.0))
         elif head.kind == "transfusion":
             self.head = TransFusionHead(self.neck.out_channels, config.class_names, grid, config.with_velocity,
                                         head.num_proposals, head.hidden, head.attention_heads, head.ffn,
                                         score_threshold=head.score_threshold)
         else:
-            raise ValueError(f"field 'head.kind': unknown head {head.kind!r} (center, transfusion, dal)")
+            raise ValueError(f"field 'head.kind': unknown head {head.kind!r} (center, transfusion, dal, cmt)")
         if head.kind == "dal" and self.fuser is None:
             raise ValueError(f"config {config.name!r}: head 'dal' needs both a camera and a LiDAR stream")
+        if self.image_backbone is not None and self.view_transform is None:  # image tokens, no lifting
+            if head.kind != "cmt":
+                raise ValueError(f"config {config.name!r}: camera.grid 'rays' (image tokens) needs head 'cmt'")
+            if config.camera.depth_loss_weight > 0:
+                raise ValueError(f"config {config.name!r}: camera.depth_loss_weight needs a lifted camera (grid polar "
+                                 "or cartesian); the CMT head lifts none")
 
     def _check_polar_streams(self) -> None:
         """A polar LiDAR stream warps its decoded BEV alone, or meets a camera lifted onto the same polar grid."""
@@ -156,7 +172,7 @@ class Detector(nn.Module):
         if self.ablate not in (None, *STREAMS):
             raise ValueError(f"ablate must be one of {', '.join(STREAMS)} or None, not {self.ablate!r}")
         camera = lidar = None
-        if self.image_backbone is not None:
+        if self.view_transform is not None:
             camera = camera_stream.bev if camera_stream is not None else self.camera_bev(batch)
             if self.warp is not None and not self.decodes_in_polar:
                 camera = self.warp(camera)
@@ -194,7 +210,7 @@ class Detector(nn.Module):
     def loss(self, batch: Batch) -> dict[str, torch.Tensor]:
         weight = self.config.camera.depth_loss_weight if self.config.camera is not None else 0.0
         stream = self.camera_stream(batch) if weight > 0 else None
-        losses = self.head.loss(self.head(self.bev_features(batch, stream)), batch.boxes, batch.labels)
+        losses = self.head.loss(self.head_outputs(batch, stream), batch.boxes, batch.labels)
         if stream is not None:
             losses["depth"] = weight * self.depth_loss(batch, stream.depth_logits)
         losses["total"] = sum(losses.values())
@@ -219,7 +235,17 @@ class Detector(nn.Module):
 
     @torch.no_grad()
     def predict(self, batch: Batch) -> list[dict[str, torch.Tensor]]:
-        return self.head.decode(self.head(self.bev_features(batch)))
+        return self.head.decode(self.head_outputs(batch))
+
+    def head_outputs(self, batch: Batch, camera_stream: CameraStream | None = None):
+        """The head's outputs on the decoded BEV (and, for CMT with a camera, the image features at their rays)."""
+        bev = self.bev_features(batch, camera_stream)
+        if self.image_backbone is None or self.view_transform is not None:
+            return self.head(bev)
+        features = self.image_backbone(batch.images)
+        if self.ablate == "camera":
+            features = torch.zeros_like(features)
+        return self.head(bev, (features, batch.rays.to(features.dtype), batch.ray_valid, batch.cam_to_ego.float()))
 
     def forward(self, batch: Batch):
         return self.loss(batch) if self.training else self.predict(batch)

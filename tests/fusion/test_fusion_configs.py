@@ -17,7 +17,7 @@ def test_tiny_config_forward_backward(name, dataset):
     model = Detector(config).train()
     batch = synthetic_batch(config)
     losses = model(batch)
-    assert set(losses) >= {"heatmap", "box", "total"}
+    assert set(losses) >= {"box", "total"} and set(losses) & {"heatmap", "class"}
     assert all(torch.isfinite(v) for v in losses.values()) and losses["total"] > 0
     losses["total"].backward()
     for part_name, part in model.named_children():  # every stage receives gradient
