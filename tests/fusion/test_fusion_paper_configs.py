@@ -1,6 +1,6 @@
-"""The paper's other rows: Cylinder3D, PolarBEVFusion, DAL, DAP-BEVDet (Large), FisheyeBEVDet and the ResNet-18 /
-4-camera DAP-BEVDet. Their parts in closed form (cylindrical partition, asymmetric kernels, polar fusion, DAL's
-gradient split, the ResNet-18 trunk), the sparse backends against each other, and tiny models overfitting converted
+"""The paper's other rows: Cylinder3D, PolarBEVFusion, DAL, CMT / CMT-L, DAP-BEVDet (Large), FisheyeBEVDet and the
+ResNet-18 / 4-camera DAP-BEVDet. Their parts in closed form (cylindrical partition, asymmetric kernels, polar fusion,
+DAL's gradient split, the ResNet-18 trunk, CMT's ray coordinates, masking and decoding), the sparse backends against each other, and tiny models overfitting converted
 replicas through ``fusionkit train`` / ``fusionkit test`` and the eval package (as GA-HF's overfit test does)."""
 import dataclasses
 import json
@@ -14,8 +14,10 @@ from converters.cli import main as convertkit
 from eval.api import evaluate, resolve_config
 from fusion.cli import main
 from fusion.configs import build_config
-from fusion.geometry.grids import PolarGrid
+from fusion.geometry.grids import CartesianGrid, PolarGrid
 from fusion.models.detector import Detector
+from fusion.models.heads import box_coding
+from fusion.models.heads.cmt import ray_coordinates
 from fusion.models.image_backbone import ImageBackbone
 from fusion.models.lidar.cylinder import ALONG_PHI, ALONG_RHO, AsymmetricBlock, CylinderEncoder, cylindrical
 from fusion.ops.sparse_conv import SparseConv3d, SparseTensor
@@ -194,3 +196,53 @@ def test_tiny_resnet18_four_camera_dap_bevdet_overfits_four_replica_frames(fishe
     """Camera only, 4 fisheyes of the Fisheye3DOD replica: car AP >= 0.9 after 40 steps."""
     ap, translation = _overfit_car_ap("dap_bevdet_r18", "fisheye3dod", fisheye3dod_replica, 40, tmp_path / "run")
     assert ap >= 0.9 and translation < 0.5
+
+
+def test_cmt_ray_coordinates_closed_form():
+    """A camera 1 m left of the ego origin looking along ego x: points at 2 and 4 m along its optical axis and along
+    a ray 90 deg off-axis (camera x = ego -y), normalised to the BEV box [-8, 8) x [-8, 8) x [-2, 2)."""
+    grid = CartesianGrid(-8.0, 8.0, -8.0, 8.0, 1.0, 1.0, -2.0, 2.0)
+    cam_to_ego = torch.eye(4)
+    cam_to_ego[:3, :3] = torch.tensor([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # x right, y down, z fwd
+    cam_to_ego[1, 3] = 1.0
+    rays = torch.tensor([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]).view(1, 1, 1, 2, 3)
+    coordinates = ray_coordinates(rays, cam_to_ego.view(1, 1, 4, 4), torch.tensor([2.0, 4.0]), grid)
+    ego = torch.tensor([[[2.0, 1.0, 0.0], [4.0, 1.0, 0.0]], [[0.0, -1.0, 0.0], [0.0, -3.0, 0.0]]])
+    expected = (ego - torch.tensor([-8.0, -8.0, -2.0])) / torch.tensor([16.0, 16.0, 4.0])
+    torch.testing.assert_close(coordinates, expected.view(1, 2, 6))
+
+
+def test_cmt_ignores_image_tokens_with_invalid_rays():
+    torch.manual_seed(0)
+    config = build_config("cmt", "kitti360", "tiny")
+    model = Detector(config).eval()
+    batch = synthetic_batch(config)
+    features = torch.randn(2, 2, config.camera.fpn_channels, *batch.rays.shape[2:4])
+    bev = torch.randn(2, model.neck.out_channels, *config.bev.grid().shape)
+    valid = batch.ray_valid.clone()
+    valid[:, :, :, :2] = False  # the two left feature columns of every camera
+    image = lambda f: (f, batch.rays, valid, batch.cam_to_ego)  # noqa: E731
+    with torch.no_grad():
+        base = model.head(bev, image(features))["class_logits"]
+        hidden = features.clone()
+        hidden[..., :2] = 100 * torch.randn_like(hidden[..., :2])
+        torch.testing.assert_close(model.head(bev, image(hidden))["class_logits"], base)
+        seen = features.clone()
+        seen[..., 2:] = 100 * torch.randn_like(seen[..., 2:])
+        assert not torch.allclose(model.head(bev, image(seen))["class_logits"], base)
+        assert not torch.allclose(model.head(bev)["class_logits"], base)  # CMT-L's form: BEV tokens only
+
+
+def test_cmt_decodes_a_query_to_its_box():
+    config = build_config("cmt_l", "kitti360", "tiny")
+    head = Detector(config).head
+    grid = config.bev.grid()
+    box = torch.tensor([[3.0, -2.0, 0.5, 4.0, 1.8, 1.5, 0.7, 1.0, -0.5]])
+    code = box_coding.encode(box, torch.zeros(1, 2), grid)
+    logits = torch.full((1, 3, len(config.class_names)), -9.0)
+    logits[0, 1, 0] = 4.0
+    output = {"class_logits": logits, "centres": code[:, :2].expand(3, -1)[None],
+              "codes": torch.cat([torch.zeros(1, 2), code[:, 2:]], 1).expand(3, -1)[None]}
+    (decoded,) = head.decode(output)
+    assert decoded["labels"][0] == 0 and torch.sigmoid(torch.tensor(4.0)) == decoded["scores"][0]
+    torch.testing.assert_close(decoded["boxes"][0], box[0])

@@ -31,6 +31,19 @@ def sine_encoding(positions: torch.Tensor, frequencies: int) -> torch.Tensor:
     return torch.cat([angles.sin(), angles.cos()], dim=-1).flatten(-2)
 
 
+def ray_coordinates(rays: torch.Tensor, cam_to_ego: torch.Tensor, depths: torch.Tensor,
+                    grid: CartesianGrid) -> torch.Tensor:
+    """Unit rays ``[B, N, h, w, 3]`` (camera frame), ``cam_to_ego [B, N, 4, 4]``, ranges ``[D]`` -> the ego points
+    at those ranges along each ray, normalised to the BEV box (``(x - x0) / (x1 - x0)``, likewise y and z) and clamped
+    to [-1, 2]: ``[B, N*h*w, D*3]`` (D points of (x, y, z) per pixel)."""
+    points = rays[..., None, :] * depths[:, None]  # [B, N, h, w, D, 3] camera frame
+    rotation, translation = cam_to_ego[..., :3, :3], cam_to_ego[..., :3, 3]
+    ego = torch.einsum("bnij,bnhwdj->bnhwdi", rotation, points) + translation[:, :, None, None, None]
+    low = ego.new_tensor((grid.x0, grid.y0, grid.z0))
+    extent = ego.new_tensor((grid.x1, grid.y1, grid.z1)) - low
+    return ((ego - low) / extent).clamp(-1.0, 2.0).flatten(-2).flatten(1, 3)
+
+
 def _position_mlp(in_features: int, channels: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(in_features, channels), nn.ReLU(inplace=True), nn.Linear(channels, channels))
 
@@ -114,13 +127,8 @@ class CMTHead(nn.Module):
         batch, cams = features.shape[:2]
         tokens = self.image_projection(features.flatten(0, 1))  # [B*N, hidden, h, w]
         tokens = tokens.view(batch, cams, *tokens.shape[1:]).permute(0, 1, 3, 4, 2).flatten(1, 3)
-        points = rays[..., None, :] * self.ray_depths[:, None]  # [B, N, h, w, D, 3] camera frame
-        rotation, translation = cam_to_ego[..., :3, :3], cam_to_ego[..., :3, 3]
-        ego = torch.einsum("bnij,bnhwdj->bnhwdi", rotation, points) + translation[:, :, None, None, None]
-        grid = self.grid
-        low = ego.new_tensor((grid.x0, grid.y0, grid.z0))
-        normalised = ((ego - low) / ego.new_tensor((grid.x1, grid.y1, grid.z1)).sub(low)).clamp(-1.0, 2.0)
-        position = self.image_position(normalised.flatten(-2).flatten(1, 3).to(tokens.dtype))
+        coordinates = ray_coordinates(rays, cam_to_ego, self.ray_depths.to(rays.dtype), self.grid)
+        position = self.image_position(coordinates.to(tokens.dtype))
         return tokens, position, ~valid.flatten(1)
 
     def forward(self, bev: torch.Tensor, image: tuple[torch.Tensor, ...] | None = None) -> dict[str, torch.Tensor]:
