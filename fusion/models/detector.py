@@ -66,8 +66,7 @@ class Detector(nn.Module):
         if config.camera is not None:
             cam = config.camera
             self.image_backbone = ImageBackbone(cam.backbone_width, cam.fpn_channels, cam.weights, cam.backbone)
-        if config.camera is not None and config.camera.grid != "rays":
-            cam = config.camera
+        if config.camera is not None and config.camera.grid != "rays":  # CMT's image tokens are not lifted
             lift_grid = cam.lift_grid(config.bev)
             polar = lift_grid if cam.grid == "polar" else None
             depth_kind = "z" if cam.ray_model == "pinhole" else "range"
@@ -117,11 +116,11 @@ class Detector(nn.Module):
             self.head = DALHead(self.neck.out_channels, config.class_names, head.tasks, grid, config.with_velocity,
                                 head.shared_channels, nms_radius=head.nms_radius, score_threshold=head.score_threshold)
         elif head.kind == "cmt":
-            image_channels = config.camera.fpn_channels if self.image_backbone is not None else 0
+            image = {"image_channels": config.camera.fpn_channels, "depth_bins": config.camera.depth_bins} \
+                if self.image_backbone is not None else {}
             self.head = CMTHead(self.neck.out_channels, config.class_names, grid, config.with_velocity,
                                 head.num_proposals, head.hidden, head.attention_heads, head.ffn, head.decoder_layers,
-                                score_threshold=head.score_threshold, image_channels=image_channels,
-                                depth_bins=config.camera.depth_bins if image_channels else (1.0, 61.0, 4.0))
+                                score_threshold=head.score_threshold, **image)
         elif head.kind == "transfusion":
             self.head = TransFusionHead(self.neck.out_channels, config.class_names, grid, config.with_velocity,
                                         head.num_proposals, head.hidden, head.attention_heads, head.ffn,
@@ -144,8 +143,8 @@ class Detector(nn.Module):
         if camera is None:
             self.warp = PolarToCartesian(polar, self.grid)
         elif not (camera.grid == "polar" and camera.decode_in_polar and camera.polar_grid(self.config.bev) == polar):
-            raise ValueError(f"config {self.config.name!r}: a cylinder LiDAR stream fuses only with a camera lifted onto"
-                             " the same polar grid and decoded in polar (camera.decode_in_polar)")
+            raise ValueError(f"config {self.config.name!r}: a cylinder LiDAR stream fuses only with a camera lifted "
+                             "onto the same polar grid and decoded in polar (camera.decode_in_polar)")
 
     @property
     def decodes_in_polar(self) -> bool:

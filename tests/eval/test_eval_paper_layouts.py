@@ -1,4 +1,5 @@
-"""``evalkit leaderboard --layout paper-...``: the paper's Tables 1-5 from submissions (rows, columns, values, marks)."""
+"""``evalkit leaderboard --layout paper-...``: the paper's Tables 1-5 from submissions (rows, columns, values and
+marks)."""
 from __future__ import annotations
 
 import copy

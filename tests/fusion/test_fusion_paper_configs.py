@@ -1,7 +1,8 @@
 """The paper's other rows: Cylinder3D, PolarBEVFusion, DAL, CMT / CMT-L, DAP-BEVDet (Large), FisheyeBEVDet and the
 ResNet-18 / 4-camera DAP-BEVDet. Their parts in closed form (cylindrical partition, asymmetric kernels, polar fusion,
-DAL's gradient split, the ResNet-18 trunk, CMT's ray coordinates, masking and decoding), the sparse backends against each other, and tiny models overfitting converted
-replicas through ``fusionkit train`` / ``fusionkit test`` and the eval package (as GA-HF's overfit test does)."""
+DAL's gradient split, the ResNet-18 trunk, CMT's ray coordinates, masking and decoding), the sparse backends against
+each other, and tiny models overfitting converted replicas through ``fusionkit train`` / ``fusionkit test`` and the
+eval package (as GA-HF's overfit test does)."""
 import dataclasses
 import json
 import math
@@ -51,7 +52,8 @@ def test_cylinder_voxels_are_the_polar_cells_subdivided():
     assert torch.equal(coords[order], expected)
 
 
-@pytest.mark.parametrize("kernel,reached,missed", [(ALONG_PHI, (1, 1, 2), (1, 2, 1)), (ALONG_RHO, (1, 2, 1), (1, 1, 2))])
+@pytest.mark.parametrize("kernel,reached,missed",
+                         [(ALONG_PHI, (1, 1, 2), (1, 2, 1)), (ALONG_RHO, (1, 2, 1), (1, 1, 2))])
 def test_asymmetric_kernels_reach_only_their_axes(kernel, reached, missed):
     """Sites ``(z, rho, phi)``: the (3, 1, 3) kernel mixes a site with its azimuth neighbour, not its radial one;
     the (3, 3, 1) kernel the other way round; both reach across z."""

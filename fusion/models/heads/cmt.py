@@ -4,7 +4,7 @@ position-encoded BEV tokens and (CMT) image tokens, Hungarian assignment. CMT-L 
 Frames: reference points and predicted centres live in the BEV box ``[x0, x1) x [y0, y1) x [z0, z1)`` of the
 Cartesian grid (ego frame: x forward, y left, z up), normalised to ``[0, 1]^3``. Each BEV token's position encoding
 is an MLP of the sine encoding of its cell centre; each query's, the same of its reference point. Each image token
-(one per feature pixel) is encoded by the ego points at ``depth_points`` ranges along the pixel's ray — the camera's
+(one per feature pixel) is encoded by the ego points at the ``depth_bins`` ranges along the pixel's ray — the camera's
 true ray from calibkit's table, moved by ``cam_to_ego`` — normalised to the BEV box and passed through an MLP;
 pixels with an invalid ray are masked out of the attention. A query refines
 its reference point in logit space (``sigmoid(offset + logit(reference))``) and predicts height, log size, yaw

@@ -24,7 +24,8 @@ class DALHead(CenterHead):
         self.regression_shared = conv_bn_relu(in_channels, self.shared[0].out_channels)
 
     def forward(self, bev: torch.Tensor) -> list[dict[str, torch.Tensor]]:
-        """``[B, 2C, ny, nx]`` (fused, LiDAR-only) -> per task ``{"heatmap": [B, n_t, ny, nx], "codes": [B, 10, ny, nx]}``."""
+        """``[B, 2C, ny, nx]`` (fused, LiDAR-only) -> per task ``{"heatmap": [B, n_t, ny, nx],
+        "codes": [B, 10, ny, nx]}``."""
         fused, lidar = bev.chunk(2, dim=1)
         classification, regression = self.shared(fused), self.regression_shared(lidar)
         outputs = []
