@@ -137,14 +137,17 @@ class Detector(nn.Module):
                                  "or cartesian); the CMT head lifts none")
 
     def _check_polar_streams(self) -> None:
-        """A polar LiDAR stream warps its decoded BEV alone, or meets a camera lifted onto the same polar grid."""
+        """A polar LiDAR stream warps its decoded BEV alone, or meets a camera lifted onto the same polar cells (its
+        z slab may differ: ``camera.frustum_z``)."""
         polar = self.lidar_encoder.grid
         camera = self.config.camera
+        cells = lambda grid: (grid.rho0, grid.rho1, grid.n_rho, grid.n_phi)  # noqa: E731
         if camera is None:
             self.warp = PolarToCartesian(polar, self.grid)
-        elif not (camera.grid == "polar" and camera.decode_in_polar and camera.polar_grid(self.config.bev) == polar):
+        elif not (camera.grid == "polar" and camera.decode_in_polar
+                  and cells(camera.polar_grid(self.config.bev)) == cells(polar)):
             raise ValueError(f"config {self.config.name!r}: a cylinder LiDAR stream fuses only with a camera lifted "
-                             "onto the same polar grid and decoded in polar (camera.decode_in_polar)")
+                             "onto the same polar cells and decoded in polar (camera.decode_in_polar)")
 
     @property
     def decodes_in_polar(self) -> bool:

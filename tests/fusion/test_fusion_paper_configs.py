@@ -101,8 +101,10 @@ def test_polar_bevfusion_fuses_and_decodes_on_the_polar_grid():
     assert [tuple(shape[-2:]) for shape in seen[0]] == [padded, padded]
     assert bev.shape[-2:] == config.bev.grid().shape  # warped to the Cartesian head
     other = dataclasses.replace(config, camera=dataclasses.replace(config.camera, polar_sectors=16))
-    with pytest.raises(ValueError, match="same polar grid"):
+    with pytest.raises(ValueError, match="same polar cells"):
         Detector(other)
+    own_slab = dataclasses.replace(config, camera=dataclasses.replace(config.camera, frustum_z=(-10.0, 10.0)))
+    assert Detector(own_slab).decodes_in_polar  # the camera-stream recipe's z range leaves the cells as they are
 
 
 def test_cylinder3d_decodes_in_polar_and_warps_for_the_head():
