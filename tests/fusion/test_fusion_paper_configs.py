@@ -18,7 +18,7 @@ from fusion.configs import build_config
 from fusion.geometry.grids import CartesianGrid, PolarGrid
 from fusion.models.detector import Detector
 from fusion.models.heads import box_coding
-from fusion.models.heads.cmt import ray_coordinates
+from fusion.models.heads.cmt import ray_coordinates, sine_encoding
 from fusion.models.image_backbone import ImageBackbone
 from fusion.models.lidar.cylinder import ALONG_PHI, ALONG_RHO, AsymmetricBlock, CylinderEncoder, cylindrical
 from fusion.ops.sparse_conv import SparseConv3d, SparseTensor
@@ -250,3 +250,10 @@ def test_cmt_decodes_a_query_to_its_box():
     (decoded,) = head.decode(output)
     assert decoded["labels"][0] == 0 and torch.sigmoid(torch.tensor(4.0)) == decoded["scores"][0]
     torch.testing.assert_close(decoded["boxes"][0], box[0])
+
+
+def test_cmt_sine_encoding_stops_at_the_grids_nyquist_rate():
+    encoding = sine_encoding(torch.tensor([[0.25]]), 2)  # periods 1 and 1/2 of the BEV box
+    torch.testing.assert_close(encoding, torch.tensor([[1.0, 0.0, 0.0, -1.0]]), atol=1e-6, rtol=0)
+    head = Detector(build_config("cmt_l", "kitti360", "tiny")).head
+    assert head.grid.nx == 32 and head.frequencies == 5  # 2^4 = 16 periods over 32 cells: one per 2 cells

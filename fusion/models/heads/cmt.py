@@ -75,14 +75,15 @@ class CMTHead(nn.Module):
     """Args:
         in_channels: BEV channels; class_names: classes in label order; grid: the Cartesian grid of the BEV.
         num_queries: learned reference points; hidden / heads / ffn / dropout: decoder width and layers;
-        layers: decoder layers (CMT: 6); frequencies: sine-encoding octaves per coordinate.
+        layers: decoder layers (CMT: 6); frequencies: sine-encoding octaves per coordinate, from one period over the
+            BEV box; None: up to the grid's Nyquist rate (``2^(F-1) = max(nx, ny) / 2``).
         image_channels: channels of the image features (CMT), 0 for CMT-L; depth_bins: ``(start, stop, step)`` of
         the ranges along each ray whose points encode an image token.
     """
 
     def __init__(self, in_channels: int, class_names: tuple[str, ...], grid: CartesianGrid, with_velocity: bool = True,
                  num_queries: int = 200, hidden: int = 128, heads: int = 8, ffn: int = 256, layers: int = 6,
-                 dropout: float = 0.1, frequencies: int = 8, box_weight: float = 0.25, score_threshold: float = 0.0,
+                 dropout: float = 0.1, frequencies: int | None = None, box_weight: float = 0.25, score_threshold: float = 0.0,
                  image_channels: int = 0, depth_bins: tuple[float, float, float] = (1.0, 61.0, 4.0)):
         super().__init__()
         self.image_projection = self.image_position = None
@@ -94,12 +95,12 @@ class CMTHead(nn.Module):
         self.class_names = tuple(class_names)
         self.grid = grid
         self.with_velocity = with_velocity
-        self.frequencies = frequencies
+        self.frequencies = frequencies or max(1, int(math.log2(max(grid.nx, grid.ny))))
         self.bev_projection = nn.Conv2d(in_channels, hidden, 1)
-        self.bev_position = _position_mlp(4 * frequencies, hidden)
+        self.bev_position = _position_mlp(4 * self.frequencies, hidden)
         self.reference_points = nn.Embedding(num_queries, 3)
         nn.init.uniform_(self.reference_points.weight, 0.0, 1.0)
-        self.query_position = _position_mlp(6 * frequencies, hidden)
+        self.query_position = _position_mlp(6 * self.frequencies, hidden)
         self.layers = nn.ModuleList(_DecoderLayer(hidden, heads, ffn, dropout) for _ in range(layers))
         self.classifier = nn.Linear(hidden, len(class_names))
         nn.init.constant_(self.classifier.bias, HEATMAP_PRIOR_BIAS)
