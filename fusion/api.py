@@ -180,7 +180,7 @@ def predict(checkpoint, data, split: str, out=None, *, batch_size: int = 2, devi
         raise UserError(f"--ablate {ablate}: config {config.name} has no {ablate} stream")
     dataset = store_dataset(data, split, config)
     contributions = evaluate and ablate is None and config.camera is not None and config.lidar is not None
-    diagnostics = CameraDiagnostics() if config.camera is not None else None
+    diagnostics = CameraDiagnostics() if model.view_transform is not None else None  # CMT lifts no camera
     submissions = predict_submissions(model, dataset, (None, "camera", "lidar") if contributions else (ablate,),
                                       batch_size, device, workers, progress, diagnostics)
     submission = submissions[ablate]

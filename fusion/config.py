@@ -13,14 +13,16 @@ from fusion.geometry.grids import CartesianGrid, PolarGrid
 
 @dataclass(frozen=True)
 class CameraConfig:
-    """Camera stream. ``input_size`` is ``(w, h)`` of the network input; ``grid`` is ``polar`` or ``cartesian``;
-    ``ray_model`` is ``true`` (the camera's own model, range depth) or ``pinhole`` (its pinhole approximation,
+    """Camera stream. ``input_size`` is ``(w, h)`` of the network input; ``grid`` is ``polar``, ``cartesian`` or
+    ``rays`` (no lifting: image tokens at their rays for the CMT head); ``ray_model`` is ``true`` (the camera's own
+    model, range depth) or ``pinhole`` (its pinhole approximation,
     z-depth); ``decode_in_polar`` runs the BEV decoder on the polar grid and warps its output (camera-only).
     ``frustum_z`` is the ``(z0, z1)`` slab (ego frame, metres) of lifted camera points kept by the splat, ``()`` for
     the BEV grid's LiDAR slab (BEVFusion gives its frustum its own, wider range); ``depth_loss_weight`` > 0 adds
     BEVDepth-style supervision of the depth distribution by LiDAR points seen through each pixel's ray (0 = off,
     as in the paper); ``camera_only_loss_weight`` > 0 (fusion models) adds the detection loss of a second pass with
-    the LiDAR BEV zeroed, through the same fuser, decoder and head (0 = off, as in the paper)."""
+    the LiDAR BEV zeroed, through the same fuser, decoder and head (0 = off, as in the paper); ``backbone`` is the
+    image trunk, ``resnet50`` or ``resnet18``."""
 
     input_size: tuple[int, int]
     num_cameras: int = 2
@@ -39,6 +41,7 @@ class CameraConfig:
     frustum_z: tuple[float, ...] = ()
     depth_loss_weight: float = 0.0
     camera_only_loss_weight: float = 0.0
+    backbone: str = "resnet50"
 
     def z_slab(self, bev: "BEVConfig") -> tuple[float, float]:
         """``(z0, z1)`` of the lifted points the splat keeps."""
@@ -61,8 +64,11 @@ class CameraConfig:
 
 @dataclass(frozen=True)
 class LidarConfig:
-    """LiDAR stream: ``pillars`` (pure PyTorch, CPU default) or ``sparse_voxel`` (SECOND sparse encoder) on the
-    ``sparse_backend`` ``auto`` (spconv for CUDA inputs when importable, else pure PyTorch), ``spconv`` or ``torch``."""
+    """LiDAR stream: ``pillars`` (pure PyTorch, CPU default), ``sparse_voxel`` (SECOND sparse encoder) or
+    ``cylinder`` (Cylinder3D: cylindrical voxels, asymmetric sparse convolutions, ``cylinder_stages``; polar pillars
+    when empty) on the ``sparse_backend`` ``auto`` (spconv for CUDA inputs when importable, else pure PyTorch),
+    ``spconv`` or ``torch``. A ``cylinder`` stream gives a polar BEV of ``polar_rings`` x ``polar_sectors`` cells out
+    to ``polar_rho_max``."""
 
     encoder: str = "pillars"
     point_features: int = 4
@@ -71,6 +77,15 @@ class LidarConfig:
     stages: tuple[tuple[int, ...], ...] = ((16, 16, 32), (32, 32, 64), (64, 64, 128), (128, 128))
     max_voxels: int | None = None
     sparse_backend: str = "auto"
+    point_channels: tuple[int, ...] = (64, 128, 32)
+    cylinder_stages: tuple[int, ...] = (64, 128)
+    polar_rings: int = 64
+    polar_rho_max: float = 51.2
+    polar_sectors: int = 256
+
+    def polar_grid(self, bev: "BEVConfig") -> PolarGrid:
+        """The polar BEV grid of a ``cylinder`` stream (the LiDAR voxel slab of ``bev``)."""
+        return PolarGrid(0.0, self.polar_rho_max, self.polar_rings, self.polar_sectors, bev.z0, bev.z1)
 
 
 @dataclass(frozen=True)
@@ -98,7 +113,8 @@ class DecoderConfig:
 
 @dataclass(frozen=True)
 class HeadConfig:
-    """``center`` (CenterPoint) or ``transfusion``; ``tasks`` groups class names (CenterPoint only)."""
+    """``center`` (CenterPoint), ``transfusion``, ``dal`` (CenterPoint with DAL's split) or ``cmt`` (CMT's query
+    decoder, ``decoder_layers`` layers); ``tasks`` groups class names (CenterPoint and DAL)."""
 
     kind: str = "center"
     tasks: tuple[tuple[str, ...], ...] = ()
@@ -109,6 +125,7 @@ class HeadConfig:
     attention_heads: int = 8
     ffn: int = 256
     score_threshold: float = 0.1
+    decoder_layers: int = 6
 
 
 @dataclass(frozen=True)

@@ -34,7 +34,8 @@ def predict_submission(model: Detector, dataset, batch_size: int = 2, device: st
 def predict_submissions(model: Detector, dataset, ablations=(None,), batch_size: int = 2, device: str = "cpu",
                         workers: int = 0, progress: bool = True, diagnostics=None) -> dict:
     """``{ablation: submission}`` for each of ``ablations`` (None, ``"camera"``, ``"lidar"``) from one pass over the
-    frames: each batch's camera stream and LiDAR BEV are computed once and decoded once per ablation. With a
+    frames: each batch's camera stream (or CMT's image tokens) and LiDAR BEV are computed once and decoded once per
+    ablation. With a
     ``diagnostics`` accumulator (:class:`fusion.diagnostics.CameraDiagnostics`) the same camera stream feeds it."""
     model.eval()
     config = model.config
@@ -45,14 +46,15 @@ def predict_submissions(model: Detector, dataset, ablations=(None,), batch_size:
     try:
         for batch in tqdm(loader, desc="predict", disable=not progress):
             batch = batch.to(device)
-            stream = model.camera_stream(batch) if model.image_backbone is not None else None
+            stream = model.camera_stream(batch) if model.view_transform is not None else None
             if diagnostics is not None and stream is not None:
                 diagnostics.add(model, batch, stream)
             camera, lidar = model.stream_bevs(batch, stream)
+            tokens = model.image_tokens(batch)
             for ablation in ablations:
-                features = model.decode(torch.zeros_like(camera) if ablation == "camera" else camera,
-                                        torch.zeros_like(lidar) if ablation == "lidar" else lidar)
-                for token, prediction in zip(batch.tokens, model.head.decode(model.head(features))):
+                outputs = model.head_outputs_of(batch, _zeroed(camera, ablation == "camera"),
+                                                _zeroed(lidar, ablation == "lidar"), _zeroed(tokens, ablation == "camera"))
+                for token, prediction in zip(batch.tokens, model.head.decode(outputs)):
                     results[ablation][token] = _boxes(dataset, token, prediction, config.class_names)
     finally:
         model.ablate = previous
@@ -65,6 +67,10 @@ def predict_submissions(model: Detector, dataset, ablations=(None,), batch_size:
             meta["ablation"] = ablation
         submissions[ablation] = {"meta": meta, "results": results[ablation]}
     return submissions
+
+
+def _zeroed(tensor: torch.Tensor | None, zero: bool) -> torch.Tensor | None:
+    return torch.zeros_like(tensor) if zero and tensor is not None else tensor
 
 
 def _boxes(dataset, token: str, prediction: dict, class_names) -> list[dict]:
@@ -100,7 +106,7 @@ def validation_metrics(model: Detector, dataset, store: str | Path, split: str, 
 
     ground_truth = load_ground_truth(str(store), resolve_config(preset), split)  # read once for every ablation
     both = model.image_backbone is not None and model.lidar_encoder is not None
-    diagnostics = CameraDiagnostics() if model.image_backbone is not None else None
+    diagnostics = CameraDiagnostics() if model.view_transform is not None else None  # CMT lifts no camera
     submissions = predict_submissions(model, dataset, (None, "camera", "lidar") if both else (None,), batch_size,
                                       device, progress=progress, diagnostics=diagnostics)
 

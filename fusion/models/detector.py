@@ -3,9 +3,14 @@
 Data flow (optional streams by config)::
 
     images -> ImageBackbone -> LiftSplat (polar | Cartesian) [-> PolarToCartesian]  -> camera BEV
-    points -> PillarEncoder | SparseVoxelEncoder                                     -> LiDAR BEV
+           (CMT: ImageBackbone -> image tokens at their rays, straight into the CMTHead)
+    points -> PillarEncoder | SparseVoxelEncoder | CylinderEncoder (polar)            -> LiDAR BEV
     camera BEV, LiDAR BEV -> CameraLidarFuser (concat | se | gated | cross_attention | da_wcm)
-    -> SECOND + SECONDFPN -> CenterHead | TransFusionHead
+    -> SECOND + SECONDFPN [-> PolarToCartesian] -> CenterHead | TransFusionHead | DALHead | CMTHead
+
+When every stream present is polar (DAP-BEVDet, Cylinder3D, PolarBEVFusion), fusion and the decoder run on the
+polar grid with circular azimuth padding and the decoded map is warped to the Cartesian grid of the head. DAL's head
+reads the decoded fused map and the one decoded with the camera BEV zeroed, stacked along channels.
 
 In training mode ``forward(batch)`` returns a dict of losses (plus ``"total"``); in eval mode it returns per
 sample ``{"boxes": [K, 9], "scores": [K], "labels": [K]}`` in the ego frame. ``ablate = "camera"`` or ``"lidar"``
@@ -26,8 +31,11 @@ from fusion.geometry.depth_targets import depth_targets
 from fusion.models.bev_backbone import SECOND, SECONDFPN
 from fusion.models.fusers import CameraLidarFuser
 from fusion.models.heads.center_head import CenterHead
+from fusion.models.heads.cmt import CMTHead
+from fusion.models.heads.dal import DALHead
 from fusion.models.heads.transfusion_head import TransFusionHead
 from fusion.models.image_backbone import ImageBackbone
+from fusion.models.lidar.cylinder import CylinderEncoder
 from fusion.models.lidar.pillars import PillarEncoder
 from fusion.models.lidar.sparse_voxel import SparseVoxelEncoder
 from fusion.models.view_transform import LiftSplat
@@ -58,7 +66,8 @@ class Detector(nn.Module):
         self.image_backbone = self.view_transform = self.warp = None
         if config.camera is not None:
             cam = config.camera
-            self.image_backbone = ImageBackbone(cam.backbone_width, cam.fpn_channels, cam.weights)
+            self.image_backbone = ImageBackbone(cam.backbone_width, cam.fpn_channels, cam.weights, cam.backbone)
+        if config.camera is not None and config.camera.grid != "rays":  # CMT's image tokens are not lifted
             lift_grid = cam.lift_grid(config.bev)
             polar = lift_grid if cam.grid == "polar" else None
             depth_kind = "z" if cam.ray_model == "pinhole" else "range"
@@ -75,8 +84,13 @@ class Detector(nn.Module):
             elif lidar.encoder == "sparse_voxel":
                 self.lidar_encoder = SparseVoxelEncoder(lidar.point_features, grid, lidar.voxel_z, lidar.stages,
                                                         lidar.max_voxels, lidar.sparse_backend)
+            elif lidar.encoder == "cylinder":
+                self.lidar_encoder = CylinderEncoder(lidar.point_features, lidar.polar_grid(config.bev), lidar.voxel_z,
+                                                     lidar.point_channels, lidar.cylinder_stages, lidar.sparse_backend)
+                self._check_polar_streams()
             else:
-                raise ValueError(f"field 'lidar.encoder': unknown LiDAR encoder {lidar.encoder!r} (pillars, sparse_voxel)")
+                raise ValueError(f"field 'lidar.encoder': unknown LiDAR encoder {lidar.encoder!r} "
+                                 "(pillars, sparse_voxel, cylinder)")
             lidar_channels = self.lidar_encoder.out_channels
         if not camera_channels and not lidar_channels:
             raise ValueError(f"config {config.name!r} has neither a camera nor a LiDAR stream")
@@ -91,7 +105,7 @@ class Detector(nn.Module):
         self.decoder = SECOND(bev_channels, dec.channels, dec.layers, dec.strides)
         self.neck = SECONDFPN(dec.channels, dec.fpn_channels, dec.upsample)
         # azimuth columns wrapped around each side of a polar decoder: its receptive field, rounded up to the strides
-        depth = sum((count + 1) * stride for count, stride in zip(dec.layers, dec.strides))
+        depth = sum((count + 1) * stride for count, stride in zip(dec.layers, dec.strides)) + (self.fuser is not None)
         step = max(dec.strides) * max(dec.upsample)
         self.azimuth_pad = step * -(-depth // step)
         head = config.head
@@ -99,17 +113,51 @@ class Detector(nn.Module):
             self.head = CenterHead(self.neck.out_channels, config.class_names, head.tasks, grid, config.with_velocity,
                                    head.shared_channels, nms_radius=head.nms_radius,
                                    score_threshold=head.score_threshold)
+        elif head.kind == "dal":
+            self.head = DALHead(self.neck.out_channels, config.class_names, head.tasks, grid, config.with_velocity,
+                                head.shared_channels, nms_radius=head.nms_radius, score_threshold=head.score_threshold)
+        elif head.kind == "cmt":
+            image = {"image_channels": config.camera.fpn_channels, "depth_bins": config.camera.depth_bins} \
+                if self.image_backbone is not None else {}
+            self.head = CMTHead(self.neck.out_channels, config.class_names, grid, config.with_velocity,
+                                head.num_proposals, head.hidden, head.attention_heads, head.ffn, head.decoder_layers,
+                                score_threshold=head.score_threshold, **image)
         elif head.kind == "transfusion":
             self.head = TransFusionHead(self.neck.out_channels, config.class_names, grid, config.with_velocity,
                                         head.num_proposals, head.hidden, head.attention_heads, head.ffn,
                                         score_threshold=head.score_threshold)
         else:
-            raise ValueError(f"field 'head.kind': unknown head {head.kind!r} (center, transfusion)")
+            raise ValueError(f"field 'head.kind': unknown head {head.kind!r} (center, transfusion, dal, cmt)")
+        if head.kind == "dal" and self.fuser is None:
+            raise ValueError(f"config {config.name!r}: head 'dal' needs both a camera and a LiDAR stream")
+        if self.image_backbone is not None and self.view_transform is None:  # image tokens, no lifting
+            if head.kind != "cmt":
+                raise ValueError(f"config {config.name!r}: camera.grid 'rays' (image tokens) needs head 'cmt'")
+            if config.camera.depth_loss_weight > 0:
+                raise ValueError(f"config {config.name!r}: camera.depth_loss_weight needs a lifted camera (grid polar "
+                                 "or cartesian); the CMT head lifts none")
+
+    def _check_polar_streams(self) -> None:
+        """A polar LiDAR stream warps its decoded BEV alone, or meets a camera lifted onto the same polar cells (its
+        z slab may differ: ``camera.frustum_z``)."""
+        polar = self.lidar_encoder.grid
+        camera = self.config.camera
+        cells = lambda grid: (grid.rho0, grid.rho1, grid.n_rho, grid.n_phi)  # noqa: E731
+        if camera is None:
+            self.warp = PolarToCartesian(polar, self.grid)
+        elif not (camera.grid == "polar" and camera.decode_in_polar
+                  and cells(camera.polar_grid(self.config.bev)) == cells(polar)):
+            raise ValueError(f"config {self.config.name!r}: a cylinder LiDAR stream fuses only with a camera lifted "
+                             "onto the same polar cells and decoded in polar (camera.decode_in_polar)")
 
     @property
     def decodes_in_polar(self) -> bool:
-        return self.config.camera is not None and self.config.camera.decode_in_polar and self.warp is not None \
-            and self.lidar_encoder is None
+        """Fusion and the decoder run on the polar grid: every stream present is polar."""
+        camera_polar = self.config.camera is not None and self.config.camera.decode_in_polar and self.warp is not None
+        lidar_polar = getattr(self.lidar_encoder, "polar", False)
+        if self.lidar_encoder is None:
+            return camera_polar
+        return lidar_polar and (self.config.camera is None or camera_polar)
 
     def camera_stream(self, batch: Batch) -> CameraStream:
         """Camera BEV on the view transform's grid (polar or Cartesian), with its depth logits and splat index."""
@@ -130,7 +178,7 @@ class Detector(nn.Module):
         if self.ablate not in (None, *STREAMS):
             raise ValueError(f"ablate must be one of {', '.join(STREAMS)} or None, not {self.ablate!r}")
         camera = lidar = None
-        if self.image_backbone is not None:
+        if self.view_transform is not None:
             camera = camera_stream.bev if camera_stream is not None else self.camera_bev(batch)
             if self.warp is not None and not self.decodes_in_polar:
                 camera = self.warp(camera)
@@ -143,15 +191,26 @@ class Detector(nn.Module):
         return camera, lidar
 
     def decode(self, camera: torch.Tensor | None, lidar: torch.Tensor | None) -> torch.Tensor:
-        """Fuse the stream BEVs of :meth:`stream_bevs` and decode them: Cartesian BEV ``[B, C, ny, nx]``."""
+        """Fuse the stream BEVs of :meth:`stream_bevs` and decode them: Cartesian BEV ``[B, C, ny, nx]`` (DAL:
+        the fused map and, for its regression, the map decoded with the camera BEV zeroed, stacked on channels)."""
+        decoded = self._decode(camera, lidar)
+        if self.config.head.kind == "dal":  # regression reads the map decoded without the camera
+            decoded = torch.cat([decoded, self._decode(torch.zeros_like(camera), lidar)], dim=1)
+        return decoded
+
+    def _decode(self, camera: torch.Tensor | None, lidar: torch.Tensor | None) -> torch.Tensor:
+        """Fused (or single-stream) BEV -> decoded Cartesian BEV ``[B, C, ny, nx]``."""
+        polar = self.decodes_in_polar
+        pad = self.azimuth_pad  # polar convolutions see across the +-pi seam: circular padding in azimuth
+        wrap = lambda x: None if x is None else torch.cat([x[..., -pad:], x, x[..., :pad]], dim=-1)  # noqa: E731
+        if polar:
+            camera, lidar = wrap(camera), wrap(lidar)
         if camera is not None and lidar is not None:
             x = self.fuser(camera, lidar)
         else:
             x = camera if camera is not None else lidar
-        if not self.decodes_in_polar:
+        if not polar:
             return self.neck(self.decoder(x))
-        pad = self.azimuth_pad  # convolutions see across the +-pi seam: circular padding in azimuth
-        x = torch.cat([x[..., -pad:], x, x[..., :pad]], dim=-1)
         return self.warp(self.neck(self.decoder(x))[..., pad:-pad])
 
     def bev_features(self, batch: Batch, camera_stream: CameraStream | None = None) -> torch.Tensor:
@@ -169,15 +228,18 @@ class Detector(nn.Module):
         and head normalise with their running BN statistics (as at test time with the LiDAR ablated) and leave
         them unchanged."""
         camera_config = self.config.camera
-        depth_weight = camera_config.depth_loss_weight if camera_config is not None else 0.0
-        camera_only_weight = camera_config.camera_only_loss_weight if self.fuser is not None else 0.0
-        stream = self.camera_stream(batch) if depth_weight > 0 or camera_only_weight > 0 else None
+        lifted = self.view_transform is not None
+        depth_weight = camera_config.depth_loss_weight if lifted else 0.0
+        camera_only_weight = camera_config.camera_only_loss_weight if camera_config is not None and \
+            self.lidar_encoder is not None else 0.0
+        stream = self.camera_stream(batch) if lifted and (depth_weight > 0 or camera_only_weight > 0) else None
         camera, lidar = self.stream_bevs(batch, stream)
-        losses = self.head.loss(self.head(self.decode(camera, lidar)), batch.boxes, batch.labels)
+        tokens = self.image_tokens(batch)
+        losses = self.head.loss(self.head_outputs_of(batch, camera, lidar, tokens), batch.boxes, batch.labels)
         if camera_only_weight > 0:
-            with running_batch_norm(self.fuser, self.decoder, self.neck, self.head):
-                camera_only = self.head.loss(self.head(self.decode(camera, torch.zeros_like(lidar))), batch.boxes,
-                                             batch.labels)
+            with running_batch_norm(*(part for part in (self.fuser, self.decoder, self.neck, self.head) if part)):
+                camera_only = self.head.loss(self.head_outputs_of(batch, camera, torch.zeros_like(lidar), tokens),
+                                             batch.boxes, batch.labels)
             losses["camera_only"] = camera_only_weight * sum(camera_only.values())
         if depth_weight > 0:
             losses["depth"] = depth_weight * self.depth_loss(batch, stream.depth_logits)
@@ -203,7 +265,27 @@ class Detector(nn.Module):
 
     @torch.no_grad()
     def predict(self, batch: Batch) -> list[dict[str, torch.Tensor]]:
-        return self.head.decode(self.head(self.bev_features(batch)))
+        return self.head.decode(self.head_outputs(batch))
+
+    def head_outputs(self, batch: Batch, camera_stream: CameraStream | None = None):
+        """The head's outputs on the decoded BEV (and, for CMT with a camera, the image features at their rays)."""
+        return self.head_outputs_of(batch, *self.stream_bevs(batch, camera_stream), self.image_tokens(batch))
+
+    def image_tokens(self, batch: Batch) -> torch.Tensor | None:
+        """CMT's image features ``[B, N, C, h, w]`` (zeroed with ``ablate = "camera"``), None for a lifted camera or
+        none."""
+        if self.image_backbone is None or self.view_transform is not None:
+            return None
+        features = self.image_backbone(batch.images)
+        return torch.zeros_like(features) if self.ablate == "camera" else features
+
+    def head_outputs_of(self, batch: Batch, camera: torch.Tensor | None, lidar: torch.Tensor | None,
+                        tokens: torch.Tensor | None):
+        """The head's outputs from the stream BEVs of :meth:`stream_bevs` and CMT's :meth:`image_tokens`."""
+        bev = self.decode(camera, lidar)
+        if tokens is None:
+            return self.head(bev)
+        return self.head(bev, (tokens, batch.rays.to(tokens.dtype), batch.ray_valid, batch.cam_to_ego.float()))
 
     def forward(self, batch: Batch):
         return self.loss(batch) if self.training else self.predict(batch)
