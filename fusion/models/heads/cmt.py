@@ -20,8 +20,7 @@ from torch import nn
 from fusion.geometry.grids import CartesianGrid
 from fusion.models.heads import box_coding
 from fusion.models.heads.center_head import HEATMAP_PRIOR_BIAS
-from fusion.models.heads.losses import sigmoid_focal_loss
-from fusion.models.heads.transfusion_head import hungarian_match
+from fusion.models.heads.transfusion_head import matched_query_losses, ranked_detections
 
 
 def sine_encoding(positions: torch.Tensor, frequencies: int) -> torch.Tensor:
@@ -160,24 +159,8 @@ class CMTHead(nn.Module):
 
     def loss(self, output, boxes: list[torch.Tensor], labels: list[torch.Tensor]) -> dict[str, torch.Tensor]:
         """Focal class loss over every query and L1 box loss over the Hungarian-matched ones, per positive."""
-        grid = self.grid
-        class_loss, box_loss, positives = 0.0, 0.0, 0
-        predicted_boxes = self._boxes(output)
-        for b, (gt_boxes, gt_labels) in enumerate(zip(boxes, labels)):
-            logits = output["class_logits"][b]
-            target = torch.zeros_like(logits, dtype=torch.float32)
-            if len(gt_boxes):
-                gt_boxes, gt_labels = gt_boxes.to(logits.device).float(), gt_labels.to(logits.device)
-                query, gt, _ = hungarian_match(logits, predicted_boxes[b, :, :2], gt_labels, gt_boxes[:, :2],
-                                               (grid.x1 - grid.x0, grid.y1 - grid.y0))
-                target[query, gt_labels[gt]] = 1.0
-                gt_code = box_coding.encode(gt_boxes[gt], torch.zeros(len(gt), 2, device=logits.device), grid)
-                predicted = torch.cat([output["centres"][b, query], output["codes"][b, query, 2:]], dim=1)
-                known = torch.isfinite(gt_code)  # unknown velocities (NaN) are not trained
-                box_loss = box_loss + ((predicted.float() - gt_code.nan_to_num()).abs() * known
-                                       * self.code_weights).sum()
-                positives += len(query)
-            class_loss = class_loss + sigmoid_focal_loss(logits, target)
+        class_loss, box_loss, positives = matched_query_losses(output, self._boxes(output), boxes, labels,
+                                                               self.grid, self.code_weights)
         normaliser = max(positives, 1)
         return {"class": class_loss / normaliser, "box": self.box_weight * box_loss / normaliser}
 
@@ -185,10 +168,4 @@ class CMTHead(nn.Module):
     def decode(self, output) -> list[dict[str, torch.Tensor]]:
         scores, labels = torch.sigmoid(output["class_logits"].float()).max(-1)
         boxes = self._boxes(output)
-        results = []
-        for b in range(boxes.shape[0]):
-            keep = scores[b] > self.score_threshold
-            order = torch.argsort(scores[b, keep], descending=True)
-            results.append({"boxes": boxes[b, keep][order], "scores": scores[b, keep][order],
-                            "labels": labels[b, keep][order]})
-        return results
+        return ranked_detections(boxes, scores, labels, self.score_threshold)

@@ -152,22 +152,8 @@ class TransFusionHead(nn.Module):
 
     def loss(self, output, boxes: list[torch.Tensor], labels: list[torch.Tensor]) -> dict[str, torch.Tensor]:
         grid = self.grid
-        class_loss, box_loss, positives = 0.0, 0.0, 0
-        predicted_boxes = self._boxes(output)
-        for b, (gt_boxes, gt_labels) in enumerate(zip(boxes, labels)):
-            logits = output["class_logits"][b]
-            target = torch.zeros_like(logits, dtype=torch.float32)
-            if len(gt_boxes):
-                gt_boxes, gt_labels = gt_boxes.to(logits.device).float(), gt_labels.to(logits.device)
-                query, gt, _ = hungarian_match(logits, predicted_boxes[b, :, :2], gt_labels, gt_boxes[:, :2],
-                                               (grid.x1 - grid.x0, grid.y1 - grid.y0))
-                target[query, gt_labels[gt]] = 1.0
-                gt_code = box_coding.encode(gt_boxes[gt], torch.zeros(len(gt), 2, device=logits.device), grid)
-                predicted = torch.cat([output["centres"][b, query], output["codes"][b, query, 2:]], dim=1)
-                known = torch.isfinite(gt_code)  # unknown velocities (NaN) are not trained
-                box_loss = box_loss + ((predicted.float() - gt_code.nan_to_num()).abs() * known * self.code_weights).sum()
-                positives += len(query)
-            class_loss = class_loss + sigmoid_focal_loss(logits, target)
+        class_loss, box_loss, positives = matched_query_losses(output, self._boxes(output), boxes, labels, grid,
+                                                               self.code_weights)
         every_class = list(range(len(self.class_names)))
         heatmaps = torch.stack([center_targets(bx, lb, every_class, grid)[0] for bx, lb in zip(boxes, labels)])
         normaliser = max(positives, 1)
@@ -180,10 +166,40 @@ class TransFusionHead(nn.Module):
         scores_all = scores_all * F.one_hot(output["query_label"], scores_all.shape[-1])
         scores, labels = scores_all.max(-1)
         boxes = self._boxes(output)
-        results = []
-        for b in range(boxes.shape[0]):
-            keep = scores[b] > self.score_threshold
-            order = torch.argsort(scores[b, keep], descending=True)
-            results.append({"boxes": boxes[b, keep][order], "scores": scores[b, keep][order],
-                            "labels": labels[b, keep][order]})
-        return results
+        return ranked_detections(boxes, scores, labels, self.score_threshold)
+
+
+def matched_query_losses(output: dict, predicted_boxes: torch.Tensor, boxes: list[torch.Tensor],
+                         labels: list[torch.Tensor], grid: CartesianGrid, code_weights: torch.Tensor):
+    """``(class loss, box loss, matched queries)`` of a set-prediction head: the focal class loss over every query
+    and the weighted L1 box loss over the queries Hungarian-matched to the ground truth (both summed over the batch).
+    ``output``: ``class_logits`` ``[B, P, K]``, ``centres`` ``[B, P, 2]`` (cells), ``codes`` ``[B, P, 10]``;
+    ``predicted_boxes`` ``[B, P, 9]``."""
+    class_loss, box_loss, positives = 0.0, 0.0, 0
+    for b, (gt_boxes, gt_labels) in enumerate(zip(boxes, labels)):
+        logits = output["class_logits"][b]
+        target = torch.zeros_like(logits, dtype=torch.float32)
+        if len(gt_boxes):
+            gt_boxes, gt_labels = gt_boxes.to(logits.device).float(), gt_labels.to(logits.device)
+            query, gt, _ = hungarian_match(logits, predicted_boxes[b, :, :2], gt_labels, gt_boxes[:, :2],
+                                           (grid.x1 - grid.x0, grid.y1 - grid.y0))
+            target[query, gt_labels[gt]] = 1.0
+            gt_code = box_coding.encode(gt_boxes[gt], torch.zeros(len(gt), 2, device=logits.device), grid)
+            predicted = torch.cat([output["centres"][b, query], output["codes"][b, query, 2:]], dim=1)
+            known = torch.isfinite(gt_code)  # unknown velocities (NaN) are not trained
+            box_loss = box_loss + ((predicted.float() - gt_code.nan_to_num()).abs() * known * code_weights).sum()
+            positives += len(query)
+        class_loss = class_loss + sigmoid_focal_loss(logits, target)
+    return class_loss, box_loss, positives
+
+
+def ranked_detections(boxes: torch.Tensor, scores: torch.Tensor, labels: torch.Tensor,
+                      threshold: float) -> list[dict[str, torch.Tensor]]:
+    """Per sample, the queries scoring above ``threshold``, best first: boxes ``[B, P, 9]``, scores/labels ``[B, P]``."""
+    results = []
+    for b in range(boxes.shape[0]):
+        keep = scores[b] > threshold
+        order = torch.argsort(scores[b, keep], descending=True)
+        results.append({"boxes": boxes[b, keep][order], "scores": scores[b, keep][order],
+                        "labels": labels[b, keep][order]})
+    return results
