@@ -26,6 +26,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 import calibkit
+from calibkit import datasets
 from calibkit.dur360bev_fill import FORMAT as FILL_FORMAT
 from calibkit.dur360bev_rig import CHANNEL_OF_HALF, LENS_FOV_DEG, nominal_camera_from_lidar, upright_halves
 from calibkit.cli_support import UserError
@@ -42,7 +43,7 @@ from converters.work import (BadInput, FrameBatch, Options, ScenePlan, read_json
                              repeated, run_cache, source_file)
 
 DATASET = "dur360bev"
-CLASSES = ("car", "cyclist", "pedestrian")
+CLASSES = datasets.CLASSES[DATASET]
 # label Type -> class; the official BEV targets merge Bus and Truck into Car; other types are ignored as there.
 LABELS = {"Car": "car", "Bus": "car", "Truck": "car", "Pedestrian": "pedestrian", "Cyclist": "cyclist"}
 MODALITIES = ("image", "labels", "ouster_points", "oxts")

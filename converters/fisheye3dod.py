@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 import calibkit
+from calibkit import datasets
 from converters.background import BackgroundWriter
 from converters.boxes import box_transforms, count_points_in_boxes
 from converters.image_crop import crop_window, cropped_record, read_window
@@ -31,8 +32,8 @@ from converters.work import (BadInput, FrameBatch, Options, ScenePlan, read_scan
                              run_cache, source_file)
 
 DATASET = "fisheye3dod"
-CLASSES = ("Car", "Van", "Truck", "Bus", "Pedestrian", "Cyclist")
-ATTRIBUTES = ("pedestrian.moving", "cycle.with_rider", "vehicle.moving")   # vocabulary only: no box carries one
+CLASSES = datasets.CLASSES[DATASET]
+ATTRIBUTES = datasets.ATTRIBUTES[DATASET]   # vocabulary only: no box carries one
 CAMERAS = {"CAM_FRONT": "fisheye_camera_front", "CAM_LEFT": "fisheye_camera_left",
            "CAM_RIGHT": "fisheye_camera_right", "CAM_BACK": "fisheye_camera_rear"}
 LIDAR = "LIDAR_TOP"

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 import calibkit
+from calibkit import datasets
 from calibkit.cli_support import UserError
 from calibkit.io.kitti360_calib import read_transforms
 from converters.background import BackgroundWriter
@@ -43,7 +44,7 @@ from converters.work import RUN_CACHES, FrameBatch, Options, ScenePlan, repeated
 
 DATASET = "kitti360"
 FLU_FROM_FRD = np.diag([1.0, -1.0, -1.0, 1.0])
-CLASSES = ("car", "truck", "trailer", "bus", "bicycle", "motorcycle", "pedestrian", "pole", "object", "traffic_sign")
+CLASSES = datasets.CLASSES[DATASET]
 # kittiId (XML semanticId) -> (KITTI-360 label, detection class), docs/store-format.md §4.5. The one label table of
 # the converter.
 LABELS = {
@@ -59,7 +60,7 @@ STATIC_MIN_POINTS = {"traffic sign": 1, "lamp": 1, "smallpole": 1, "trash bin": 
                      "motorcycle": 2, "bicycle": 2}
 STATIC_MIN_POINTS_DEFAULT = 3
 STATIC_RANGE_M = 120.0
-ATTRIBUTES = ("dynamic.static", "dynamic.dynamic", "category.stuff", "category.instance")  # FishBEVOD vocabulary
+ATTRIBUTES = datasets.ATTRIBUTES[DATASET]  # FishBEVOD vocabulary
 VISIBILITY_TOKEN = "4"   # KITTI-360 has no visibility annotation; FishBEVOD's constant [inferred]
 SPLIT_NAMES = {"train": "kitti360_train", "val": "kitti360_val"}
 LIDAR = "LIDAR_TOP"

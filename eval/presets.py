@@ -15,13 +15,14 @@ from __future__ import annotations
 
 import math
 
+from calibkit.datasets import ATTRIBUTES, CLASSES
 from eval.config import EvalConfig, validate_config
 from eval.errors import EvalInputError
 
 NUSCENES_ATTRIBUTES = ("pedestrian.moving", "pedestrian.sitting_lying_down", "pedestrian.standing", "cycle.with_rider",
                        "cycle.without_rider", "vehicle.moving", "vehicle.parked", "vehicle.stopped")
-FISHBEVOD_ATTRIBUTES = ("dynamic.static", "dynamic.dynamic", "category.stuff", "category.instance")
-FISHEYE3DOD_ATTRIBUTES = ("pedestrian.moving", "cycle.with_rider", "vehicle.moving")
+FISHBEVOD_ATTRIBUTES = ATTRIBUTES["kitti360"]
+FISHEYE3DOD_ATTRIBUTES = ATTRIBUTES["fisheye3dod"]
 
 NUSCENES_CATEGORY_MAP = {
     "movable_object.barrier": "barrier", "vehicle.bicycle": "bicycle", "vehicle.bus.bendy": "bus",
@@ -57,8 +58,7 @@ def _nuscenes() -> EvalConfig:
 def _kitti360() -> EvalConfig:
     return EvalConfig(
         name="kitti360",
-        class_range={"car": 50, "truck": 50, "trailer": 50, "bus": 50, "bicycle": 40, "motorcycle": 40,
-                     "pedestrian": 40, "pole": 30, "object": 30, "traffic_sign": 40},
+        class_range=dict(zip(CLASSES["kitti360"], (50, 50, 50, 50, 40, 40, 40, 30, 30, 40))),
         dist_ths=_THRESHOLDS, dist_th_tp=2.0, min_recall=0.1, min_precision=0.1, max_boxes_per_sample=500,
         mean_ap_weight=4,
         tp_metrics=("trans_err", "scale_err", "orient_err", "vel_err"),
@@ -73,7 +73,7 @@ def _kitti360() -> EvalConfig:
 def _fisheye3dod() -> EvalConfig:
     return EvalConfig(
         name="fisheye3dod",
-        class_range={"Car": 48, "Van": 48, "Truck": 48, "Bus": 48, "Pedestrian": 36, "Cyclist": 42},
+        class_range=dict(zip(CLASSES["fisheye3dod"], (48, 48, 48, 48, 36, 42))),
         dist_ths=_THRESHOLDS, dist_th_tp=2.0, min_recall=0.1, min_precision=0.1,
         # Fisheye3DOD declares 50 but never enforces it; the devkit's 500 keeps its submissions valid.
         max_boxes_per_sample=500,
@@ -87,7 +87,7 @@ def _fisheye3dod() -> EvalConfig:
 def _dur360bev() -> EvalConfig:
     return EvalConfig(
         name="dur360bev",
-        class_range={"car": 50, "cyclist": 40, "pedestrian": 40},
+        class_range=dict(zip(CLASSES["dur360bev"], (50, 40, 40))),
         dist_ths=_THRESHOLDS, dist_th_tp=2.0, min_recall=0.1, min_precision=0.1, max_boxes_per_sample=500,
         mean_ap_weight=3,
         tp_metrics=("trans_err", "scale_err", "orient_err"),

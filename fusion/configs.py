@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import math
 
+from calibkit.datasets import CLASSES
 from fusion.config import BEVConfig, CameraConfig, DecoderConfig, DetectorConfig, HeadConfig, LidarConfig
 
 DATASETS = {
     "kitti360": {
-        "classes": ("car", "truck", "trailer", "bus", "bicycle", "motorcycle", "pedestrian", "pole", "object",
-                    "traffic_sign"),
+        "classes": CLASSES["kitti360"],
         "tasks": (("car",), ("truck", "trailer"), ("bus",), ("bicycle", "motorcycle"), ("pedestrian",),
                   ("pole", "object", "traffic_sign")),
         "nms_radius": (4.0, 12.0, 10.0, 0.85, 0.175, 0.175),
@@ -25,7 +25,7 @@ DATASETS = {
         "velocity": True, "crop": (704, 256), "half_range": 51.2, "cell": 0.8, "depth": (1.0, 52.0, 0.5),
     },
     "dur360bev": {
-        "classes": ("car", "cyclist", "pedestrian"),
+        "classes": CLASSES["dur360bev"],
         "tasks": (("car",), ("cyclist", "pedestrian")),
         "nms_radius": (4.0, 0.85),
         "cpu_tasks": (("car",), ("cyclist", "pedestrian")),
@@ -33,7 +33,7 @@ DATASETS = {
         "velocity": False, "crop": (640, 320), "half_range": 51.2, "cell": 0.8, "depth": (1.0, 52.0, 0.5),
     },
     "fisheye3dod": {
-        "classes": ("Car", "Van", "Truck", "Bus", "Pedestrian", "Cyclist"),
+        "classes": CLASSES["fisheye3dod"],
         "tasks": (("Car", "Van"), ("Truck", "Bus"), ("Pedestrian", "Cyclist")),
         "nms_radius": (4.0, 12.0, 0.85),
         "cpu_tasks": (("Car", "Van", "Truck", "Bus"), ("Pedestrian", "Cyclist")),
