@@ -2,12 +2,13 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from calibkit.cli_support import ArgumentParser, UserError, atomic_write_bytes, parse_pattern, run_cli
+from calibkit.cli_support import ArgumentParser, UserError, atomic_write_bytes, one_line, parse_pattern, run_cli
 from calibkit.dur360bev_fill import add_command as add_fill_dur360bev_command
 from calibkit.extrinsics.commands import add_commands as add_extrinsics_commands
 from calibkit.fit.commands import add_commands as add_fit_commands
@@ -15,6 +16,7 @@ from calibkit.io import load_camera, save_camera
 from converters.synth.lidar_board import add_command as add_synth_lidar_board_command
 
 MODEL_CHOICES = ("mei", "ocam", "kb", "ds", "eucm", "pinhole")
+MAX_OCAM_ORDER = 12     # --order: a taylor polynomial of at most this degree (OCamCalib's is 4)
 
 
 def _read_array(path: str, columns: int) -> np.ndarray:
@@ -23,11 +25,16 @@ def _read_array(path: str, columns: int) -> np.ndarray:
         array = np.load(path, allow_pickle=False)
     except FileNotFoundError:
         raise UserError(f"{path}: no such file") from None
+    except EOFError:
+        raise UserError(f"{path}: not a readable .npy array (empty file)") from None
     except (OSError, ValueError) as error:
-        raise UserError(f"{path}: not a readable .npy array ({error})") from None
-    if array.ndim < 1 or array.shape[-1] != columns or not np.issubdtype(array.dtype, np.number):
-        raise UserError(f"{path}: expected a numeric array of shape (..., {columns}), got {array.shape} "
-                        f"{array.dtype}")
+        raise UserError(f"{path}: not a readable .npy array ({one_line(error)})") from None
+    real = np.issubdtype(array.dtype, np.integer) or np.issubdtype(array.dtype, np.floating)
+    if array.ndim < 1 or array.shape[-1] != columns or not real:
+        raise UserError(f"{path}: expected a numeric array of shape (..., {columns}) of real numbers, got "
+                        f"{array.shape} {array.dtype}")
+    if not array.size:
+        raise UserError(f"{path}: the array holds no rows")
     return array.astype(np.float64)
 
 
@@ -70,6 +77,10 @@ def _unproject(args) -> None:
 def _convert_model(args) -> None:
     from calibkit.convert import convert_model
 
+    if not 2 <= args.order <= MAX_OCAM_ORDER:
+        raise UserError(f"--order: expected 2..{MAX_OCAM_ORDER}, got {args.order}")
+    if args.fov is not None and not 0 < args.fov <= 360:
+        raise UserError(f"--fov: expected a full field of view in (0, 360] degrees, got {args.fov}")
     camera = load_camera(args.file, tangential=not args.radial_only)
     fitted, report = convert_model(camera, args.to, order=args.order, fov_deg=args.fov)
     save_camera(fitted, args.out)
@@ -80,8 +91,9 @@ def _convert_model(args) -> None:
 def _synth_board(args) -> None:
     from converters.synth.board import write_board_set
 
-    if args.views < 1 or args.square <= 0:
-        raise UserError("--views must be at least 1 and --square positive")
+    if args.views < 1 or not 0 < args.square < math.inf:
+        raise UserError(f"--views must be at least 1 and --square a positive finite size, got {args.views} and "
+                        f"{args.square}")
     write_board_set(args.file, Path(args.out), args.views, parse_pattern(args.pattern), args.square, args.seed,
                     dual_fisheye=args.dual_fisheye)
     print(f"wrote {args.views} board views and synthetic_ground_truth.json to {args.out}")

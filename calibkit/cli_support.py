@@ -24,6 +24,11 @@ class UserError(Exception):
 OUTPUT_ERRNOS = frozenset({errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOSPC, errno.EDQUOT, errno.EFBIG})
 
 
+class OutputError(OSError):
+    """An output file that cannot be written, whatever the reason (also a folder in its place, or a parent that is a
+    file or cannot be created); ``filename`` is the output's path."""
+
+
 def one_line(text: str) -> str:
     """``text`` with its lines joined, so that a message always takes one line."""
     return " ".join(line.strip() for line in str(text).splitlines() if line.strip())
@@ -41,7 +46,7 @@ def run_cli(prog: str, main: Callable[[Sequence[str] | None], int | None], argv:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())   # nothing more reaches the closed pipe
         return 1
     except OSError as error:
-        if error.errno not in OUTPUT_ERRNOS or error.filename is None:
+        if not isinstance(error, OutputError) and (error.errno not in OUTPUT_ERRNOS or error.filename is None):
             raise
         print(f"{prog}: error: {error.filename}: cannot write ({error.strerror})", file=sys.stderr)
         return 2
@@ -109,13 +114,15 @@ def _default_file_mode() -> int:
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     """Write ``data`` to ``path`` through a temporary file in the same folder and a rename; a failing write is an
-    OSError naming ``path`` itself (not the temporary file)."""
+    :class:`OutputError` naming ``path`` itself (not the temporary file)."""
     path = Path(path)
     try:
+        if path.is_dir():
+            raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR))
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     except OSError as error:
-        raise OSError(error.errno, error.strerror, str(path)) from None
+        raise OutputError(error.errno, error.strerror, str(path)) from None
     try:
         with os.fdopen(fd, "wb") as handle:
             handle.write(data)
@@ -124,7 +131,7 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     except BaseException as error:
         Path(tmp).unlink(missing_ok=True)
         if isinstance(error, OSError):
-            raise OSError(error.errno, error.strerror, str(path)) from None
+            raise OutputError(error.errno, error.strerror, str(path)) from None
         raise
 
 

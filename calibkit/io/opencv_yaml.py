@@ -22,6 +22,33 @@ _SCHEMAS = {
 _KB_NAMES = {"k2": "k1", "k3": "k2", "k4": "k3", "k5": "k4", "mu": "fx", "mv": "fy", "u0": "cx", "v0": "cy"}
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that refuses a key repeated within one mapping (``safe_load`` keeps the last silently)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _value in node.value:
+            key = self.construct_object(key_node, deep=True)
+            try:
+                repeated = key in seen
+            except TypeError:            # an unhashable key: the base class says so
+                break
+            if repeated:
+                raise yaml.constructor.ConstructorError(None, None, f"found key {key!r} twice",
+                                                        key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep)
+
+
+def load_yaml(text: str):
+    """``yaml.safe_load`` with a repeated key refused (a ``yaml.YAMLError``); a document nested so deeply that the
+    parser runs out of stack is one too."""
+    try:
+        return yaml.load(text, Loader=_UniqueKeyLoader)
+    except RecursionError:
+        raise yaml.YAMLError("nested too deeply") from None
+
+
 def looks_like_opencv_yaml(text: str) -> bool:
     return text.lstrip().startswith("%YAML:") or re.search(r"^\s*model_type\s*:", text, re.M) is not None
 
@@ -44,7 +71,7 @@ def parse_opencv_yaml(text: str, path: str = "<text>", tangential: bool = True):
     body, directives = re.subn(r"\A\s*%YAML[: ]\d+\.\d+[^\n]*\n", "", text, count=1)
     body = re.sub(r":(?=[^\s])", ": ", body)  # OpenCV allows "key:value"
     try:
-        document = yaml.safe_load(body)
+        document = load_yaml(body)
     except yaml.YAMLError as error:
         mark = getattr(error, "problem_mark", None)
         line = f":{mark.line + 1 + directives}" if mark else ""

@@ -12,7 +12,7 @@ import json
 import yaml
 
 from calibkit.errors import CalibrationError
-from calibkit.io.opencv_yaml import where
+from calibkit.io.opencv_yaml import load_yaml, where
 from calibkit.models import MODELS, CameraModel
 
 
@@ -51,19 +51,34 @@ def camera_from_dict(document: dict, path: str = "<dict>", text: str = "") -> Ca
         raise CalibrationError(f"{where(path, text, field)}: {error}") from None
 
 
+def _unique_keys(pairs: list) -> dict:
+    document = dict(pairs)
+    if len(document) < len(pairs):
+        keys = [key for key, _value in pairs]
+        raise ValueError(f"key {next(k for k in keys if keys.count(k) > 1)!r} appears twice")
+    return document
+
+
 def parse_project(text: str, path: str, suffix: str) -> CameraModel:
+    """Camera from the project's JSON or YAML text; invalid syntax, a repeated key or nesting too deep for the
+    parser is a CalibrationError naming ``path`` (and the line where known)."""
     try:
-        document = json.loads(text) if suffix == ".json" else yaml.safe_load(text)
+        document = json.loads(text, object_pairs_hook=_unique_keys) if suffix == ".json" else load_yaml(text)
     except json.JSONDecodeError as error:
         raise CalibrationError(f"{path}:{error.lineno}: not valid JSON ({error.msg})") from None
+    except RecursionError:
+        raise CalibrationError(f"{path}: not valid JSON (nested too deeply)") from None
+    except ValueError as error:
+        raise CalibrationError(f"{path}: not valid JSON ({error})") from None
     except yaml.YAMLError as error:
         mark = getattr(error, "problem_mark", None)
-        raise CalibrationError(f"{path}{f':{mark.line + 1}' if mark else ''}: not valid YAML") from None
+        problem = getattr(error, "problem", None) or str(error)
+        raise CalibrationError(f"{path}{f':{mark.line + 1}' if mark else ''}: not valid YAML ({problem})") from None
     return camera_from_dict(document, path, text)
 
 
 def format_project(camera: CameraModel, suffix: str) -> str:
-    document = camera.to_dict()
+    document = json.loads(json.dumps(camera.to_dict()))     # plain floats: numpy scalars are not YAML-safe
     if suffix == ".json":
         return json.dumps(document, indent=2) + "\n"
     return yaml.safe_dump(document, sort_keys=False)
