@@ -5,10 +5,13 @@ like :mod:`calibkit.cli_support`: each table is a list of records with a unique 
 docs/store-format.md §2.1 is present with its type (finite numbers); every reference to another record resolves; and
 every ``filename`` obeys the store path rule: a relative path that stays inside the store (no ``..`` component, not
 absolute), so that no reader opens a file outside it. :func:`table_problems` lists what breaks these rules as
-one-line messages naming the file, the record and the field.
+one-line messages naming the file, the record and the field; :func:`read_store_json` reads a table or
+``splits.json`` as the devkit's ``json.load`` would (strict UTF-8, no byte-order mark), a key repeated within one object
+refused instead of keeping the last value silently.
 """
 from __future__ import annotations
 
+import json
 import math
 from collections import Counter
 from pathlib import Path, PurePosixPath
@@ -18,24 +21,25 @@ PREDEFINED_SPLITS = ("train", "val", "test", "mini_train", "mini_val", "train_de
 # the devkit's box_velocity: the neighbouring annotations may be at most this far apart (twice with both neighbours)
 MAX_VELOCITY_GAP_S = 1.5
 
-TEXT, INTEGER, FLAG, NUMBERS, LIST, TOKENS, FILENAME = "text", "integer", "flag", "numbers", "list", "tokens", "path"
+TEXT, INTEGER, COUNT, FLAG, NUMBERS, LIST, TOKENS, FILENAME = ("text", "integer", "count", "flag", "numbers", "list",
+                                                               "tokens", "path")
 FIELDS = {
     "attribute": {"name": TEXT, "description": TEXT},
     "calibrated_sensor": {"sensor_token": TEXT, "translation": NUMBERS, "rotation": NUMBERS, "camera_intrinsic": LIST},
     "category": {"name": TEXT, "description": TEXT},
     "ego_pose": {"translation": NUMBERS, "rotation": NUMBERS, "timestamp": INTEGER},
-    "instance": {"category_token": TEXT, "nbr_annotations": INTEGER, "first_annotation_token": TEXT,
+    "instance": {"category_token": TEXT, "nbr_annotations": COUNT, "first_annotation_token": TEXT,
                  "last_annotation_token": TEXT},
     "log": {"logfile": TEXT, "vehicle": TEXT, "date_captured": TEXT, "location": TEXT},
     "map": {"log_tokens": TOKENS, "category": TEXT, "filename": FILENAME},
     "sample": {"timestamp": INTEGER, "scene_token": TEXT, "prev": TEXT, "next": TEXT},
     "sample_annotation": {"sample_token": TEXT, "instance_token": TEXT, "attribute_tokens": TOKENS,
                           "visibility_token": TEXT, "translation": NUMBERS, "size": NUMBERS, "rotation": NUMBERS,
-                          "num_lidar_pts": INTEGER, "num_radar_pts": INTEGER, "prev": TEXT, "next": TEXT},
+                          "num_lidar_pts": COUNT, "num_radar_pts": COUNT, "prev": TEXT, "next": TEXT},
     "sample_data": {"sample_token": TEXT, "ego_pose_token": TEXT, "calibrated_sensor_token": TEXT,
-                    "filename": FILENAME, "fileformat": TEXT, "width": INTEGER, "height": INTEGER,
+                    "filename": FILENAME, "fileformat": TEXT, "width": COUNT, "height": COUNT,
                     "timestamp": INTEGER, "is_key_frame": FLAG, "prev": TEXT, "next": TEXT},
-    "scene": {"name": TEXT, "description": TEXT, "log_token": TEXT, "nbr_samples": INTEGER,
+    "scene": {"name": TEXT, "description": TEXT, "log_token": TEXT, "nbr_samples": COUNT,
               "first_sample_token": TEXT, "last_sample_token": TEXT},
     "sensor": {"channel": TEXT, "modality": TEXT},
     "visibility": {"level": TEXT, "description": TEXT},
@@ -60,6 +64,36 @@ REFERENCES = (
 )
 
 
+def _unique_keys(pairs: list[tuple[str, object]]) -> dict:
+    document = dict(pairs)
+    if len(document) < len(pairs):
+        counts = Counter(key for key, _value in pairs)
+        raise ValueError(f"key {next(k for k, n in counts.items() if n > 1)!r} appears twice in one object")
+    return document
+
+
+def read_store_json(path: Path, what: str):
+    """The JSON document of a store file ``path`` (a table or ``splits.json``); ValueError with a one-line message
+    naming ``path`` and ``what`` it is when it is missing, unreadable, not UTF-8, not JSON (a byte-order mark
+    included), nested too deeply or repeats a key within one object."""
+    try:
+        text = Path(path).read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise ValueError(f"{path}: missing {what}") from None
+    except OSError as error:
+        raise ValueError(f"{path}: cannot read the {what} ({error.strerror})") from None
+    except UnicodeDecodeError as error:
+        raise ValueError(f"{path}: {what} is not UTF-8 (byte {error.start}: {error.reason})") from None
+    try:
+        return json.loads(text, object_pairs_hook=_unique_keys)
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path}: {what} is not valid JSON ({error})") from None
+    except RecursionError:
+        raise ValueError(f"{path}: {what} is not valid JSON (nested too deeply)") from None
+    except ValueError as error:
+        raise ValueError(f"{path}: {what}: {error} (only the last would count)") from None
+
+
 def is_record_list(rows) -> bool:
     """Whether a table's JSON document is a list of records with a string ``token``."""
     return isinstance(rows, list) and all(isinstance(r, dict) and isinstance(r.get("token"), str) for r in rows)
@@ -81,8 +115,10 @@ def _type_error(kind: str, field: str, value) -> str | None:
     """What is wrong with ``value`` as a ``kind`` field (None when nothing)."""
     if kind == TEXT:
         return None if isinstance(value, str) else "expected a string"
-    if kind == INTEGER:
-        return None if isinstance(value, int) and not isinstance(value, bool) else "expected an integer"
+    if kind in (INTEGER, COUNT):
+        if not isinstance(value, int) or isinstance(value, bool):
+            return "expected an integer"
+        return "expected an integer >= 0" if kind == COUNT and value < 0 else None
     if kind == FLAG:
         return None if isinstance(value, bool) else "expected true or false"
     if kind == NUMBERS:

@@ -2,7 +2,7 @@
 
 Checks every record's fields, every table link the devkit relies on and the store path rule of ``filename``
 (:mod:`calibkit.store_rules`, docs/store-format.md §2.1-§2.3), the sensor files (present; LIDAR_TOP a non-empty whole
-number of 5-float points; PNG/JPEG sizes equal the record's and the file whole, not truncated), the project's frame conventions
+number of finite 5-float points; PNG/JPEG sizes equal the record's and the file whole, not truncated), the project's frame conventions
 (unit quaternions, z-up ego poses and LiDAR, camera records with a loadable ``camera_model`` and a 3x3
 ``camera_intrinsic``, docs/store-format.md §3.1-§3.3; camera sample_data as large as the model's image or its
 ``image_crop`` window) and the custom splits (§3.4). Exit code 0 when valid, 1 with one line per problem otherwise,
@@ -10,7 +10,6 @@ number of 5-float points; PNG/JPEG sizes equal the record's and the file whole, 
 """
 from __future__ import annotations
 
-import json
 import sys
 from collections import Counter
 from pathlib import Path
@@ -20,10 +19,9 @@ from pyquaternion import Quaternion
 
 import calibkit
 from calibkit.cli_support import UserError
-from calibkit.store_rules import PREDEFINED_SPLITS, is_record_list, table_folder, table_problems
+from calibkit.store_rules import PREDEFINED_SPLITS, is_record_list, read_store_json, table_folder, table_problems
 from converters.image_files import image_size, is_whole
 from converters.nuscenes_store import TABLES
-from converters.work import read_json
 
 UNIT_TOLERANCE = 1e-6
 MIN_UP = 0.9          # z-axis of ego and LiDAR frames: cos of the largest tilt from the global z (≈ 26°)
@@ -49,11 +47,24 @@ def load_tables(folder: Path) -> dict[str, list[dict]]:
     tables = {}
     for name in TABLES:
         path = folder / f"{name}.json"
-        rows = read_json(path, "table")
+        try:
+            rows = read_store_json(path, "table")
+        except ValueError as error:
+            raise UserError(str(error)) from None
         if not is_record_list(rows):
             raise UserError(f"{path}: must be a list of records with a string 'token'")
         tables[name] = rows
     return tables
+
+
+def is_finite_matrix(value, shape: tuple[int, ...]) -> bool:
+    """Whether ``value`` (JSON) is a nested list of finite numbers of ``shape``."""
+    try:
+        matrix = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        return False
+    return matrix.shape == shape and bool(np.all(np.isfinite(matrix))) and \
+        not any(isinstance(v, (bool, str)) for row in value for v in row)
 
 
 def stored_size(cs: dict) -> tuple[int, int] | None:
@@ -142,9 +153,9 @@ class Checker:
                 self.problem("calibrated_sensor", cs["token"], "rotation",
                              "LiDAR z-axis is not up (docs/store-format.md §3.1)")
             if sensor["modality"] == "camera":
-                intrinsic = np.asarray(cs.get("camera_intrinsic", []), dtype=np.float64)
-                if intrinsic.shape != (3, 3):
-                    self.problem("calibrated_sensor", cs["token"], "camera_intrinsic", "expected a 3x3 matrix")
+                if not is_finite_matrix(cs.get("camera_intrinsic"), (3, 3)):
+                    self.problem("calibrated_sensor", cs["token"], "camera_intrinsic",
+                                 "expected a 3x3 matrix of finite numbers")
                 try:
                     calibkit.camera_from_dict(cs["camera_model"])
                 except (KeyError, TypeError, calibkit.CalibrationError) as error:
@@ -215,6 +226,8 @@ class Checker:
                              f"{path}: not a 5-float .pcd.bin (docs/store-format.md §3.2)")
             elif not path.stat().st_size:
                 self.problem("sample_data", sd["token"], "filename", f"{path}: empty scan (no points)")
+            elif not np.all(np.isfinite(np.fromfile(path, dtype="<f4"))):
+                self.problem("sample_data", sd["token"], "filename", f"{path}: scan holds non-finite values")
         elif sd.get("fileformat") in ("png", "jpg"):
             if image_size(path) != (sd.get("width"), sd.get("height")):
                 self.problem("sample_data", sd["token"], "width/height", f"differ from {path}")
@@ -255,17 +268,21 @@ class Checker:
     def check_splits(self) -> None:
         path = self.folder / "splits.json"
         try:
-            splits = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError) as error:
-            self.problems.append(f"{path}: unreadable ({error})")
+            splits = read_store_json(path, "splits file")
+        except ValueError as error:
+            self.problems.append(str(error))
             return
         names = {s["name"] for s in self.t["scene"]}
         for split, scenes in splits.items() if isinstance(splits, dict) else []:
             if split in PREDEFINED_SPLITS:
                 self.problems.append(f"{path}: field '{split}': a predefined nuScenes split name "
                                      "(docs/store-format.md §3.4)")
-            if not isinstance(scenes, list) or not set(scenes) <= names:
+            if not isinstance(scenes, list) or not all(isinstance(s, str) and s in names for s in scenes):
                 self.problems.append(f"{path}: field '{split}': not a list of scene names of scene.json")
+                continue
+            for scene, count in Counter(scenes).items():
+                if count > 1:
+                    self.problems.append(f"{path}: field '{split}': scene {scene!r} listed {count} times")
         if not isinstance(splits, dict):
             self.problems.append(f"{path}: expected {{split: [scene names]}}")
 

@@ -23,7 +23,6 @@ the project's own output is pickled; nothing is unpickled.
 """
 from __future__ import annotations
 
-import json
 import pickle
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
@@ -33,7 +32,7 @@ from pyquaternion import Quaternion
 
 from calibkit.cli_support import UserError, atomic_write_bytes
 from calibkit.store_camera import store_camera
-from calibkit.store_rules import box_velocity
+from calibkit.store_rules import box_velocity, read_store_json
 from converters.camera_instances import camera_instance
 from converters.check import Checker, load_tables, version_folder
 
@@ -263,10 +262,7 @@ def write_infos(store: Path, layout: str, sweeps: int, version: str | None, out:
     if sweeps < 0:
         raise UserError(f"--sweeps: expected a count >= 0, got {sweeps}")
     folder, t = checked_tables(store, version)
-    try:
-        splits = json.loads((folder / "splits.json").read_text(encoding="utf-8"))
-    except (OSError, ValueError) as error:
-        raise UserError(f"{folder / 'splits.json'}: unreadable ({error})") from None
+    splits = read_store_json(folder / "splits.json", "splits file")     # checked_tables has read it
     classes = [c["name"] for c in t["category"]]
     index = StoreIndex(t)
     written = {}

@@ -52,9 +52,11 @@ def merge(shards: list[Path], out: Path) -> dict:
 
 def _check_folders(shards: list[Path], out: Path) -> None:
     resolved = out.resolve()
-    for shard in shards:
+    for k, shard in enumerate(shards):
         if not shard.is_dir():
             raise UserError(f"{shard}: shard folder not found")
+        if shard.resolve() in (earlier.resolve() for earlier in shards[:k]):
+            raise UserError(f"{shard}: shard folder listed twice")
         if resolved == shard.resolve() or shard.resolve() in resolved.parents or resolved in shard.resolve().parents:
             raise UserError(f"{out}: the merged store must lie outside the shard folder {shard}")
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
