@@ -115,24 +115,48 @@ def _default_file_mode() -> int:
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     """Write ``data`` to ``path`` through a temporary file in the same folder and a rename; a failing write is an
     :class:`OutputError` naming ``path`` itself (not the temporary file)."""
-    path = Path(path)
+    atomic_write_files({path: data})
+
+
+def atomic_write_files(files: dict[str | os.PathLike, bytes]) -> None:
+    """Write each ``path: data`` through a temporary file in its folder, and rename them only once all are written,
+    so that a full disk or a failing write leaves every earlier file as it was (and no temporary file); a failure is
+    an :class:`OutputError` naming the output's own path."""
+    written: list[tuple[str, Path]] = []
     try:
-        if path.is_dir():
-            raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR))
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        for path, data in files.items():
+            written.append((_written_temporary(Path(path), data), Path(path)))
+        for tmp, path in written:
+            _as_output(path, os.replace, tmp, path)
+    finally:
+        for tmp, _path in written:
+            Path(tmp).unlink(missing_ok=True)
+
+
+def _as_output(path: Path, function, *args):
+    """``function(*args)``, an OSError becoming an :class:`OutputError` naming ``path``."""
+    try:
+        return function(*args)
     except OSError as error:
         raise OutputError(error.errno, error.strerror, str(path)) from None
+
+
+def _written_temporary(path: Path, data: bytes) -> str:
+    """A temporary file beside ``path`` holding ``data`` (mode as a plainly created file); its name."""
+    if path.is_dir():
+        raise OutputError(errno.EISDIR, os.strerror(errno.EISDIR), str(path))
+    _as_output(path, path.parent.mkdir, 0o777, True, True)
+    fd, tmp = _as_output(path, tempfile.mkstemp, ".tmp", f".{path.name}.", str(path.parent))
     try:
         with os.fdopen(fd, "wb") as handle:
             handle.write(data)
         os.chmod(tmp, _default_file_mode())
-        os.replace(tmp, path)
     except BaseException as error:
         Path(tmp).unlink(missing_ok=True)
         if isinstance(error, OSError):
             raise OutputError(error.errno, error.strerror, str(path)) from None
         raise
+    return tmp
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:

@@ -91,9 +91,17 @@ def _leaderboard(args) -> int:
     from eval.leaderboard import evaluate_submissions
 
     config = resolve_config(args.preset, args.config)
-    names = [n.strip() for n in args.names.split(",")] if args.names else None
+    names = [n.strip() for n in args.names.split(",")] if args.names is not None else None
     if names is not None and len(names) != len(args.submissions):
         raise EvalInputError(f"--names lists {len(names)} names for {len(args.submissions)} submissions")
+    for k, name in enumerate(names or []):
+        if not name or name in names[:k]:
+            raise EvalInputError(f"--names: {name!r} is {'listed twice' if name else 'empty'} (one name per "
+                                 "submission)")
+    resolved = [Path(s).resolve() for s in args.submissions]
+    for k, path in enumerate(resolved):
+        if path in resolved[:k]:
+            raise EvalInputError(f"{args.submissions[k]}: submission listed twice")
     out = Path(args.out)
     gt = load_ground_truth(args.gt, config, args.split)
     cache = Path(args.cache) if args.cache else out / ".cache"

@@ -10,7 +10,6 @@ Any subset of keys may be given; the others come from the base preset.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from collections.abc import Mapping
 from pathlib import Path
@@ -155,6 +154,8 @@ def config_from_dict(content: Mapping[str, Any], base: EvalConfig, source: str =
         if not isinstance(ths, list) or not ths:
             raise _fail(source, "dist_ths", "must be a non-empty list of numbers")
         fields["dist_ths"] = tuple(_number(t, source, "dist_ths") for t in ths)
+        if len(set(fields["dist_ths"])) < len(ths):
+            raise _fail(source, "dist_ths", f"a threshold listed twice in {list(fields['dist_ths'])}")
     for key in ("dist_th_tp", "min_recall", "min_precision", "mean_ap_weight", "quaternion_tolerance"):
         if key in content:
             fields[key] = _number(content[key], source, key)
@@ -233,11 +234,7 @@ def validate_config(config: EvalConfig, source: str = "config") -> None:
 
 def load_config(path: str | Path, base: EvalConfig) -> EvalConfig:
     """Read a JSON configuration file and overlay it on ``base``."""
-    path = Path(path)
-    try:
-        content = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as error:
-        raise EvalInputError(f"{path}: cannot read configuration: {error.strerror}") from None
-    except json.JSONDecodeError as error:
-        raise EvalInputError(f"{path}: not valid JSON: {error.msg} (line {error.lineno})") from None
+    from eval.jsonfile import read_json
+
+    content = read_json(path, "configuration")   # a repeated key, bad UTF-8 or deep nesting: one-line errors
     return config_from_dict(content, base, source=str(path))

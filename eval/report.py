@@ -7,7 +7,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from calibkit.cli_support import atomic_write_text
+from calibkit.cli_support import atomic_write_files
 
 from eval.config import TP_METRIC_LABELS, TP_METRIC_NAMES
 from eval.metrics import EvaluationResult
@@ -45,8 +45,8 @@ def summary_record(result: EvaluationResult, meta: Mapping[str, Any] | None = No
 def write_evaluation(result: EvaluationResult, out_dir: str | Path, meta: Mapping[str, Any] | None = None) -> None:
     """Write ``metrics_summary.json`` and ``metrics_details.json`` (101-point curves per class:threshold)."""
     out_dir = Path(out_dir)
-    atomic_write_text(out_dir / "metrics_summary.json", dumps(summary_record(result, meta)))
-    atomic_write_text(out_dir / "metrics_details.json", dumps(result.curves()))
+    atomic_write_files({out_dir / "metrics_summary.json": dumps(summary_record(result, meta)).encode("utf-8"),
+                        out_dir / "metrics_details.json": dumps(result.curves()).encode("utf-8")})
 
 
 def _number(value: float, digits: int = 4) -> str:

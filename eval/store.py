@@ -39,6 +39,17 @@ def _tables(folder: Path) -> dict[str, list[dict[str, Any]]]:
     return tables
 
 
+def _split_scenes(path: Path, split: str, listed: list, known: set[str]) -> set[str]:
+    """The scene names of a split: each a scene of scene.json, listed once (EvalInputError naming the first that is
+    not)."""
+    for k, name in enumerate(listed):
+        if not isinstance(name, str) or name not in known:
+            raise EvalInputError(f"{path}: field '{split}': {name!r} is not a scene name of scene.json")
+        if name in listed[:k]:
+            raise EvalInputError(f"{path}: field '{split}': scene {name!r} listed {listed.count(name)} times")
+    return set(listed)
+
+
 def load_store_ground_truth(root: str | Path, split: str, config: EvalConfig) -> GroundTruth:
     """GT of a custom split of a nuScenes store (``root`` = dataroot or its version folder)."""
     folder = find_table_folder(Path(root))
@@ -48,9 +59,9 @@ def load_store_ground_truth(root: str | Path, split: str, config: EvalConfig) ->
     splits = read_json(folder / "splits.json", "splits file")
     if not isinstance(splits, dict) or split not in splits or not isinstance(splits[split], list):
         raise EvalInputError(f"{folder / 'splits.json'}: field '{split}': missing or not a list of scene names")
-    scene_names = set(splits[split])
     tables = _tables(folder)
     scenes = {s["token"]: s for s in tables["scene"]}
+    scene_names = _split_scenes(folder / "splits.json", split, splits[split], {s["name"] for s in scenes.values()})
     samples = [s for s in tables["sample"] if scenes[s["scene_token"]]["name"] in scene_names]
     sample_time_s = {s["token"]: 1e-6 * s["timestamp"] for s in tables["sample"]}
     categories = {c["token"]: c["name"] for c in tables["category"]}

@@ -63,7 +63,7 @@ class RangeBands:
     bounds_m: tuple[float, ...] = (0.0, 20.0, 40.0, math.inf)
 
     def __post_init__(self):
-        if len(self.bounds_m) < 2 or any(b >= a for b, a in zip(self.bounds_m, self.bounds_m[1:])):
+        if len(self.bounds_m) < 2 or not all(b < a for b, a in zip(self.bounds_m, self.bounds_m[1:])):
             raise EvalInputError(f"range band bounds must increase, got {list(self.bounds_m)}")
 
     @property
