@@ -2,10 +2,10 @@
 
 Checks every record's fields, every table link the devkit relies on and the store path rule of ``filename``
 (:mod:`calibkit.store_rules`, docs/store-format.md §2.1-§2.3), the sensor files (present; LIDAR_TOP a non-empty whole
-number of finite 5-float points; PNG/JPEG sizes equal the record's and the file whole, not truncated), the project's frame conventions
-(unit quaternions, z-up ego poses and LiDAR, camera records with a loadable ``camera_model`` and a 3x3
-``camera_intrinsic``, docs/store-format.md §3.1-§3.3; camera sample_data as large as the model's image or its
-``image_crop`` window) and the custom splits (§3.4). Exit code 0 when valid, 1 with one line per problem otherwise,
+number of finite 5-float points; PNG/JPEG sizes equal the record's and the file whole, not truncated), the project's
+frame conventions (unit quaternions, z-up ego poses and LiDAR, camera records with a loadable ``camera_model`` and a
+finite 3x3 ``camera_intrinsic``, docs/store-format.md §3.1-§3.3; camera sample_data as large as the model's image or
+its ``image_crop`` window) and the custom splits (§3.4: scene names of scene.json, each listed once per split). Exit code 0 when valid, 1 with one line per problem otherwise,
 2 for an unreadable store.
 """
 from __future__ import annotations
