@@ -91,6 +91,24 @@ def detector_config(name: str, dataset: str | None = None, size: str | None = No
     return result
 
 
+# option -> (smallest value, whether the smallest is allowed): counts and finite sizes of ``train`` (None = default)
+_TRAINING_BOUNDS = {"max_steps": (1, True), "epochs": (1, True), "batch_size": (1, True), "lr": (0.0, False),
+                    "weight_decay": (0.0, True), "warmup_steps": (0, True), "grad_clip": (0.0, False),
+                    "checkpoint_every": (1, True), "validate_every": (0, True), "precise_bn": (0, True),
+                    "image_rotation": (0.0, True), "workers": (0, True)}
+
+
+def _check_training_options(**options) -> None:
+    """UserError naming the first option that is not a finite number within its bound."""
+    for name, value in options.items():
+        low, inclusive = _TRAINING_BOUNDS[name]
+        if value is None:
+            continue
+        if not math.isfinite(value) or value < low or (value == low and not inclusive):
+            bound = f"{'>=' if inclusive else '>'} {low}"
+            raise UserError(f"--{name.replace('_', '-')}: expected a finite number {bound}, got {value}")
+
+
 def train(config: DetectorConfig, data, out, *, split: str | None = None, val_split: str | None = None,
           max_steps: int | None = None, epochs: int = 20, batch_size: int = 2, lr: float | None = None,
           weight_decay: float = 0.01, warmup_steps: int | None = None, grad_clip: float = 35.0,
@@ -109,6 +127,10 @@ def train(config: DetectorConfig, data, out, *, split: str | None = None, val_sp
     from fusion.training.loop import CHECKPOINT, TrainOptions
     from fusion.training.loop import train as run_training
 
+    _check_training_options(max_steps=max_steps, epochs=epochs, batch_size=batch_size, lr=lr,
+                            weight_decay=weight_decay, warmup_steps=warmup_steps, grad_clip=grad_clip,
+                            checkpoint_every=checkpoint_every, validate_every=validate_every, precise_bn=precise_bn,
+                            image_rotation=image_rotation, workers=workers)
     model = build_model(config)  # reject a bad config before any data is read
     recipe = TRAINING[config.size]
     lr_scale = checked_lr_scale(lr_scale if lr_scale is not None else recipe.get("lr_scale", ()))

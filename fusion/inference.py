@@ -43,7 +43,7 @@ def predict_submissions(model: Detector, dataset, ablations=(None,), batch_size:
     results = {ablation: {} for ablation in ablations}
     previous, model.ablate = model.ablate, None
     try:
-        for batch in tqdm(loader, desc="predict", disable=not progress):
+        for batch in tqdm(loader, desc="predict", disable=None if progress else True):  # None: off unless a TTY
             batch = batch.to(device)
             stream = model.camera_stream(batch) if model.image_backbone is not None else None
             if diagnostics is not None and stream is not None:

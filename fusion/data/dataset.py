@@ -98,8 +98,10 @@ def read_points(path: Path) -> np.ndarray:
         raw = np.fromfile(path, dtype="<f4")
     except OSError:
         raise StoreError(f"{path}: LiDAR file missing") from None
-    if raw.size % 5:
-        raise StoreError(f"{path}: {raw.size} floats is not a whole number of 5-float points")
+    if raw.size % 5 or not raw.size:
+        raise StoreError(f"{path}: {raw.size} floats is not a whole, non-zero number of 5-float points")
+    if not np.all(np.isfinite(raw)):
+        raise StoreError(f"{path}: LiDAR points hold non-finite values")
     return raw.reshape(-1, 5)
 
 

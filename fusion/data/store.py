@@ -8,7 +8,6 @@ h]}``: the image file is that window of the source image, the model's parameters
 """
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -88,13 +87,10 @@ class StoreIndex:
             self.sample_annotations.setdefault(annotation["sample_token"], []).append(annotation)
 
     def _table(self, name: str) -> list[dict]:
-        path = self.folder / f"{name}.json"
         try:
-            return json.loads(path.read_text())
-        except OSError:
-            raise StoreError(f"{path}: table missing") from None
-        except json.JSONDecodeError as error:
-            raise StoreError(f"{path}: not valid JSON (line {error.lineno})") from None
+            return store_rules.read_store_json(self.folder / f"{name}.json", "table")
+        except ValueError as error:
+            raise StoreError(str(error)) from None
 
     def split(self, name: str) -> list[str]:
         """Sample tokens of a custom split (``splits.json``), scene by scene in chain order."""
@@ -102,16 +98,19 @@ class StoreIndex:
         if name in PREDEFINED_SPLITS:
             raise StoreError(f"{path}: split {name!r} is a predefined nuScenes name; use a custom one (docs/store-format.md §3.4)")
         try:
-            splits = json.loads(path.read_text())
-        except OSError:
-            raise StoreError(f"{path}: splits file missing") from None
+            splits = store_rules.read_store_json(path, "splits file")
+        except ValueError as error:
+            raise StoreError(str(error)) from None
         if not isinstance(splits, dict) or not isinstance(splits.get(name), list):
             raise StoreError(f"{path}: field {name!r}: missing or not a list of scene names")
         by_name = {scene["name"]: scene for scene in self.scenes.values()}
         tokens = []
-        for scene_name in splits[name]:
-            if scene_name not in by_name:
+        for k, scene_name in enumerate(splits[name]):
+            if not isinstance(scene_name, str) or scene_name not in by_name:
                 raise StoreError(f"{path}: field {name!r}: unknown scene {scene_name!r}")
+            if scene_name in splits[name][:k]:
+                raise StoreError(f"{path}: field {name!r}: scene {scene_name!r} listed "
+                                 f"{splits[name].count(scene_name)} times")
             token = by_name[scene_name]["first_sample_token"]
             while token:
                 tokens.append(token)

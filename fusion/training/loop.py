@@ -195,7 +195,8 @@ def train(config: DetectorConfig, dataset: FrameDataset, out_dir: str | Path, op
         scheduler.load_state_dict(state["scheduler"])
         scaler.load_state_dict(state["scaler"])
         set_rng_state(state["rng"])
-    bar = tqdm(total=stop, initial=step, desc=f"train {config.name}", disable=not options.progress or rank != 0)
+    bar = tqdm(total=stop, initial=step, desc=f"train {config.name}",
+               disable=None if options.progress and rank == 0 else True)   # None: off unless stderr is a TTY
 
     def checkpoint():
         if rank != 0:

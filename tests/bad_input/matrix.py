@@ -4,6 +4,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import re
 import shutil
 from pathlib import Path
 
@@ -11,14 +12,22 @@ VERSION = "v1.0-kitti360"
 
 
 def one_error_line(capsys, prog: str, *needles: str, prefix: bool = True) -> str:
-    """The single stderr line of a refused input: ``PROG: error: ...`` (``prefix``) naming every needle, no
-    traceback."""
+    """The single stderr line of a refused input: ``PROG: error: ...`` (``prefix``; argparse's ``PROG COMMAND: error:
+    ...`` too) naming every needle, no traceback."""
     err = capsys.readouterr().err
     lines = [line for line in err.splitlines() if line.strip()]
     assert len(lines) == 1 and "Traceback" not in err, err
-    assert not prefix or lines[0].startswith(f"{prog}: error: "), lines[0]
+    assert not prefix or re.match(rf"{prog}( [a-z0-9-]+)?: error: ", lines[0]), lines[0]
     assert all(needle in lines[0] for needle in needles), (needles, lines[0])
     return lines[0]
+
+
+def exit_code(main, argv: list[str]) -> int:
+    """``main(argv)``, or the code of the SystemExit that argparse raises for a malformed command line."""
+    try:
+        return main(argv)
+    except SystemExit as stop:
+        return stop.code
 
 
 def tree_digest(root: Path) -> dict[str, str]:
