@@ -84,6 +84,9 @@ def detector_config(name: str, dataset: str | None = None, size: str | None = No
             raise UserError(f"--{next(iter(changes)).replace('_', '-')}: config {result.name} has no camera stream")
         if "frustum_z" in changes:
             changes["frustum_z"] = tuple(changes["frustum_z"])
+        for key in ("depth_loss_weight", "camera_only_loss_weight"):
+            if key in changes and not 0 <= changes[key] < math.inf:
+                raise UserError(f"--{key.replace('_', '-')}: expected a finite weight >= 0, got {changes[key]}")
         result = dataclasses.replace(result, camera=dataclasses.replace(result.camera, **changes))
     weights = result.camera.weights if result.camera is not None else None
     if weights is not None and not Path(weights).is_file():
@@ -195,6 +198,7 @@ def predict(checkpoint, data, split: str, out=None, *, batch_size: int = 2, devi
     from fusion.diagnostics import CameraDiagnostics
     from fusion.inference import evaluate_submission, predict_submissions
 
+    _check_training_options(batch_size=batch_size, workers=workers)
     if device == "cuda" and not torch.cuda.is_available():
         raise UserError("--device cuda: no CUDA device is available")
     model, config = load_trained_model(checkpoint, device)

@@ -226,6 +226,8 @@ def _show(args) -> int:
     from fusion.data.store import calibkit_camera
     from fusion.visualize import scene_figure
 
+    if not 0 <= args.score <= 1:
+        raise UserError(f"--score: expected a score in [0, 1], got {args.score}")
     model, config = load_trained_model(args.checkpoint, args.device)
     dataset = api.store_dataset(args.data, None, config, tokens=[args.sample])
     sample = dataset.load(0, 0)

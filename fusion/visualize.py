@@ -2,13 +2,13 @@
 projected boxes beside the BEV (Fig. 5). BEV panels put ego x (forward) up and y (left) to the left."""
 from __future__ import annotations
 
-import os
-import tempfile
+import io
 from pathlib import Path
 
 import numpy as np
 
 from calibkit.boxes import box_corners, edge_polylines
+from calibkit.cli_support import UserError, atomic_write_bytes
 from fusion.geometry.grids import CartesianGrid
 
 
@@ -22,15 +22,14 @@ def _pyplot():
 
 
 def _save(figure, path) -> None:
+    """The figure as an image file of its suffix's format (PNG without one), written atomically."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix or ".png", dir=path.parent)
-    os.close(fd)
-    try:
-        figure.savefig(tmp, dpi=110, bbox_inches="tight")
-        os.replace(tmp, path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
+    image_format = path.suffix[1:].lower() or "png"
+    if image_format not in figure.canvas.get_supported_filetypes():
+        raise UserError(f"{path}: unknown image format {path.suffix!r} (use .png, .pdf, .svg or .jpg)")
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format=image_format, dpi=110, bbox_inches="tight")
+    atomic_write_bytes(path, buffer.getvalue())
 
 
 def _bev_axes(axis, grid: CartesianGrid) -> None:

@@ -12,6 +12,7 @@ report); ``params`` reads nothing but the config.
 from __future__ import annotations
 
 import errno
+import json
 import os
 import pickle
 from pathlib import Path
@@ -173,3 +174,40 @@ def test_results_into_a_folder(checkpoint, tiny_store, tmp_path, capsys):
     out.mkdir()
     assert main(predict_argv(checkpoint, tiny_store, out)) == 2
     one_error_line(capsys, "fusionkit", str(out), "cannot write")
+
+
+@pytest.mark.parametrize("option, words", [
+    (["--depth-loss-weight", "nan"], "--depth-loss-weight: expected a finite weight >= 0"),
+    (["--camera-only-loss-weight=-1"], "--camera-only-loss-weight: expected a finite weight >= 0"),
+    (["--frustum-z", "2", "1"], "field 'camera.frustum_z'"),
+], ids=["non-finite depth weight", "negative camera-only weight", "inverted frustum"])
+def test_bad_camera_option(option, words, tiny_store, tmp_path, capsys, no_training):
+    argv = [*TRAIN, "--data", str(tiny_store), "--out", str(tmp_path / "run"), *option]
+    argv[argv.index("centerpoint")] = "da_bevdet"
+    assert main(argv) == 2
+    one_error_line(capsys, "fusionkit", words)
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("option, words", [(["--batch-size", "0"], "--batch-size"), (["--workers", "-1"], "--workers")])
+def test_bad_test_option(option, words, checkpoint, tiny_store, tmp_path, capsys):
+    out = tmp_path / "results.json"
+    assert main([*predict_argv(checkpoint, tiny_store, out), *option]) == 2
+    one_error_line(capsys, "fusionkit", words)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("case", ["non-finite score", "output is a folder", "unknown image format"])
+def test_bad_show_arguments(case, checkpoint, tiny_store, tmp_path, capsys):
+    token = json.loads((tiny_store / VERSION / "sample.json").read_text())[0]["token"]
+    out, extra, words = tmp_path / "view.png", [], [str(tmp_path / "view.png"), "cannot write (Is a directory)"]
+    if case == "non-finite score":
+        extra, words = ["--score", "nan"], ["--score"]
+    elif case == "output is a folder":
+        out.mkdir()
+    else:
+        out, words = tmp_path / "view.txt", [str(tmp_path / "view.txt"), "unknown image format"]
+    assert main(["show", "--checkpoint", str(checkpoint), "--data", str(tiny_store), "--sample", token, "--out",
+                 str(out), *extra]) == 2
+    one_error_line(capsys, "fusionkit", *words)
+    assert not out.is_file()
