@@ -92,6 +92,8 @@ def read_pairs(path: str):
         raise UserError(f"{path}: no such pairs file") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
         raise UserError(f"{path}: not a readable JSON file ({error})") from None
+    except RecursionError:
+        raise UserError(f"{path}: not a readable JSON file (nested too deeply)") from None
     pairs = document.get("pairs") if isinstance(document, dict) else None
     if not isinstance(pairs, list):
         raise UserError(f"{path}: pairs: expected a list of {{'pixel': [u, v], 'lidar': [x, y, z]}}")

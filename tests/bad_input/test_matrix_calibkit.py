@@ -3,14 +3,15 @@
 
 Classes that do not apply: *dangling reference* and *path escape* (a calibration file names no other file; the
 commands read exactly the paths given). ``fit-ocam`` / ``fit-mei`` live in calibkit/fit (owned elsewhere; see the
-branch report); ``fit-extrinsics``, ``synth-lidar-board`` and ``fill-dur360bev`` have their own tests
-(tests/calibkit/test_calibkit_extrinsics_cli.py, test_calibkit_fill_dur360bev.py). NaN in a points or pixels array
+branch report); ``fit-extrinsics`` has its pairs file here and its other inputs in
+tests/calibkit/test_calibkit_extrinsics_cli.py, ``fill-dur360bev`` in test_calibkit_fill_dur360bev.py. NaN in a points or pixels array
 is not bad input: it marks an invalid row, and the output holds NaN there too (documented in ``project --help``).
 """
 from __future__ import annotations
 
 import errno
 import json
+import math
 import os
 from pathlib import Path
 
@@ -167,3 +168,16 @@ def test_interrupted_write_leaves_the_previous_output(previous_output, capsys, m
     assert main(["project", str(YAML), str(points), str(out)]) == 130
     assert capsys.readouterr().err.strip() == "calibkit: interrupted"
     assert out.read_bytes() == before and sorted(p.name for p in out.parent.iterdir()) == ["uv.npy"]
+
+
+@pytest.mark.parametrize("content, words", [
+    (b"[" * 100_000 + b"]" * 100_000, "nested too deeply"), (b'{"pairs": [', "not a readable JSON file"),
+    (b'{"pairs": []}', "at least 6 are needed"),
+    (json.dumps({"pairs": [{"pixel": [1, 2], "lidar": [math.nan, 0, 1]}] * 6}).encode(), "finite numbers"),
+], ids=["nested too deeply", "truncated", "empty", "non-finite"])
+def test_bad_extrinsics_pairs(content, words, tmp_path, capsys):
+    pairs, out = tmp_path / "pairs.json", tmp_path / "extrinsics.json"
+    pairs.write_bytes(content)
+    assert main(["fit-extrinsics", "--camera", str(YAML), "--pairs", str(pairs), "--out", str(out)]) == 2
+    one_error_line(capsys, "calibkit", str(pairs), words)
+    assert not out.exists()
