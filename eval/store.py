@@ -9,6 +9,7 @@ pass :func:`calibkit.store_rules.table_problems` (fields, links, path rule); the
 """
 from __future__ import annotations
 
+import codecs
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +34,11 @@ def find_table_folder(root: Path) -> Path:
 def _tables(folder: Path) -> dict[str, list[dict[str, Any]]]:
     """The 13 tables of ``folder``; EvalInputError naming the first record that breaks the store rules."""
     tables = {name: read_json(folder / f"{name}.json", f"nuScenes table {name}") for name in TABLES}
+    for name in TABLES:     # read, so present: the devkit's json.load refuses a byte-order mark, as check does
+        with open(folder / f"{name}.json", "rb") as table:
+            if table.read(3) == codecs.BOM_UTF8:
+                raise EvalInputError(f"{folder / name}.json: nuScenes table {name} starts with a UTF-8 byte-order "
+                                     "mark (BOM; the devkit's json.load refuses it)")
     problems = table_problems(folder, tables)
     if problems:
         raise EvalInputError(problems[0])

@@ -104,6 +104,7 @@ STORE_DAMAGE = {
                            "field 'instance_token': 'nope' is not a instance token"),
     "non-UTF-8 table": (_bytes("scene", lambda d: d.replace(b'"name":"', b'"name":"\xff', 1)), "invalid start byte"),
     "nested too deeply": (_bytes("visibility", lambda d: b"[" * 100_000 + b"]" * 100_000), "nested too deeply"),
+    "byte-order mark": (_bytes("sample", lambda d: b"\xef\xbb\xbf" + d), "BOM"),
     "filename leaving the store": (_rows("sample_data", _first("filename", "../outside.pcd.bin")),
                                    "store path rule"),
     "absolute filename": (_rows("sample_data", _first("filename", "/etc/hostname")), "store path rule"),

@@ -33,7 +33,7 @@ SCAN = f"data_3d_raw/{SEQUENCE}/velodyne_points/data/0000000001.bin"
 XML = f"data_3d_bboxes/train/{SEQUENCE}.xml"
 NAN_FLOAT32 = b"\x00\x00\xc0\x7f"
 UNREADABLE = {"missing table", "empty table", "truncated table", "table not a list", "duplicate key",
-              "non-UTF-8 table", "nested too deeply"}
+              "non-UTF-8 table", "nested too deeply", "byte-order mark"}
 
 
 def edit(relative: str, change):
