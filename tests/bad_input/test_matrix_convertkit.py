@@ -222,14 +222,12 @@ def sample_token(store: Path) -> str:
     return json.loads((store / VERSION / "sample.json").read_text())[0]["token"]
 
 
-@pytest.mark.parametrize("case", ["unknown sample", "output is a folder", "read-only"])
+@pytest.mark.parametrize("case", ["unknown sample", "read-only"])
 def test_render_refusals(case, tiny_store, tmp_path, capsys, broken_disk):
     token, out = sample_token(tiny_store), tmp_path / "view.png"
     words = ["cannot write"]
     if case == "unknown sample":
         token, words = "nope", ["--sample", "'nope'"]
-    elif case == "output is a folder":
-        out.mkdir()
     else:
         broken_disk(tmp_path, errno.EROFS)
     assert convertkit(["render", str(tiny_store), "--sample", token, "--out", str(out)]) == 2

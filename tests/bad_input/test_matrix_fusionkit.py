@@ -94,7 +94,7 @@ CHECKPOINTS = {
     "missing": (None, "checkpoint not found"),
     "empty": (lambda data: b"", "not a readable checkpoint"),
     "truncated": (lambda data: data[: len(data) // 2], "not a readable checkpoint"),
-    "pickled object": (lambda data: pickle.dumps({"config": os.system, "model": {}}), "not a readable checkpoint"),
+    "pickled object": (lambda data: pickle.dumps({"config": os.system, "model": {}}, protocol=2), "not a readable checkpoint"),
     "wrong type": (lambda data: _saved([1, 2, 3]), "not a fusionkit checkpoint"),
 }
 
