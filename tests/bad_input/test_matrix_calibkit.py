@@ -5,7 +5,8 @@ Classes that do not apply: *dangling reference* and *path escape* (a calibration
 commands read exactly the paths given). ``fit-ocam`` / ``fit-mei`` live in calibkit/fit (owned elsewhere; see the
 branch report); ``fit-extrinsics`` has its pairs file here and its other inputs in
 tests/calibkit/test_calibkit_extrinsics_cli.py, ``fill-dur360bev`` in test_calibkit_fill_dur360bev.py. NaN in a points or pixels array
-is not bad input: it marks an invalid row, and the output holds NaN there too (documented in ``project --help``).
+is not refused: the commands write NaN for rows that do not map (``project --help``), so a NaN row read back (an
+``unproject`` result fed to ``project``) maps to NaN again.
 """
 from __future__ import annotations
 
