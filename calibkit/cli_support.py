@@ -24,6 +24,11 @@ class UserError(Exception):
 OUTPUT_ERRNOS = frozenset({errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOSPC, errno.EDQUOT, errno.EFBIG})
 
 
+class OutputError(OSError):
+    """An output file that cannot be written, whatever the reason (also a folder in its place, or a parent that is a
+    file or cannot be created); ``filename`` is the output's path."""
+
+
 def one_line(text: str) -> str:
     """``text`` with its lines joined, so that a message always takes one line."""
     return " ".join(line.strip() for line in str(text).splitlines() if line.strip())
@@ -41,7 +46,7 @@ def run_cli(prog: str, main: Callable[[Sequence[str] | None], int | None], argv:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())   # nothing more reaches the closed pipe
         return 1
     except OSError as error:
-        if error.errno not in OUTPUT_ERRNOS or error.filename is None:
+        if not isinstance(error, OutputError) and (error.errno not in OUTPUT_ERRNOS or error.filename is None):
             raise
         print(f"{prog}: error: {error.filename}: cannot write ({error.strerror})", file=sys.stderr)
         return 2
@@ -109,23 +114,49 @@ def _default_file_mode() -> int:
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     """Write ``data`` to ``path`` through a temporary file in the same folder and a rename; a failing write is an
-    OSError naming ``path`` itself (not the temporary file)."""
-    path = Path(path)
+    :class:`OutputError` naming ``path`` itself (not the temporary file)."""
+    atomic_write_files({path: data})
+
+
+def atomic_write_files(files: dict[str | os.PathLike, bytes]) -> None:
+    """Write each ``path: data`` through a temporary file in its folder, and rename them only once all are written,
+    so that a full disk or a failing write leaves every earlier file as it was (and no temporary file); a failure is
+    an :class:`OutputError` naming the output's own path."""
+    written: list[tuple[str, Path]] = []
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        for path, data in files.items():
+            written.append((_written_temporary(Path(path), data), Path(path)))
+        for tmp, path in written:
+            _as_output(path, os.replace, tmp, path)
+    finally:
+        for tmp, _path in written:
+            Path(tmp).unlink(missing_ok=True)
+
+
+def _as_output(path: Path, function, *args):
+    """``function(*args)``, an OSError becoming an :class:`OutputError` naming ``path``."""
+    try:
+        return function(*args)
     except OSError as error:
-        raise OSError(error.errno, error.strerror, str(path)) from None
+        raise OutputError(error.errno, error.strerror, str(path)) from None
+
+
+def _written_temporary(path: Path, data: bytes) -> str:
+    """A temporary file beside ``path`` holding ``data`` (mode as a plainly created file); its name."""
+    if path.is_dir():
+        raise OutputError(errno.EISDIR, os.strerror(errno.EISDIR), str(path))
+    _as_output(path, path.parent.mkdir, 0o777, True, True)
+    fd, tmp = _as_output(path, tempfile.mkstemp, ".tmp", f".{path.name}.", str(path.parent))
     try:
         with os.fdopen(fd, "wb") as handle:
             handle.write(data)
         os.chmod(tmp, _default_file_mode())
-        os.replace(tmp, path)
     except BaseException as error:
         Path(tmp).unlink(missing_ok=True)
         if isinstance(error, OSError):
-            raise OSError(error.errno, error.strerror, str(path)) from None
+            raise OutputError(error.errno, error.strerror, str(path)) from None
         raise
+    return tmp
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:

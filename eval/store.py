@@ -9,6 +9,7 @@ pass :func:`calibkit.store_rules.table_problems` (fields, links, path rule); the
 """
 from __future__ import annotations
 
+import codecs
 from pathlib import Path
 from typing import Any
 
@@ -33,10 +34,26 @@ def find_table_folder(root: Path) -> Path:
 def _tables(folder: Path) -> dict[str, list[dict[str, Any]]]:
     """The 13 tables of ``folder``; EvalInputError naming the first record that breaks the store rules."""
     tables = {name: read_json(folder / f"{name}.json", f"nuScenes table {name}") for name in TABLES}
+    for name in TABLES:     # read, so present: the devkit's json.load refuses a byte-order mark, as check does
+        with open(folder / f"{name}.json", "rb") as table:
+            if table.read(3) == codecs.BOM_UTF8:
+                raise EvalInputError(f"{folder / name}.json: nuScenes table {name} starts with a UTF-8 byte-order "
+                                     "mark (BOM; the devkit's json.load refuses it)")
     problems = table_problems(folder, tables)
     if problems:
         raise EvalInputError(problems[0])
     return tables
+
+
+def _split_scenes(path: Path, split: str, listed: list, known: set[str]) -> set[str]:
+    """The scene names of a split: each a scene of scene.json, listed once (EvalInputError naming the first that is
+    not)."""
+    for k, name in enumerate(listed):
+        if not isinstance(name, str) or name not in known:
+            raise EvalInputError(f"{path}: field '{split}': {name!r} is not a scene name of scene.json")
+        if name in listed[:k]:
+            raise EvalInputError(f"{path}: field '{split}': scene {name!r} listed {listed.count(name)} times")
+    return set(listed)
 
 
 def load_store_ground_truth(root: str | Path, split: str, config: EvalConfig) -> GroundTruth:
@@ -48,9 +65,9 @@ def load_store_ground_truth(root: str | Path, split: str, config: EvalConfig) ->
     splits = read_json(folder / "splits.json", "splits file")
     if not isinstance(splits, dict) or split not in splits or not isinstance(splits[split], list):
         raise EvalInputError(f"{folder / 'splits.json'}: field '{split}': missing or not a list of scene names")
-    scene_names = set(splits[split])
     tables = _tables(folder)
     scenes = {s["token"]: s for s in tables["scene"]}
+    scene_names = _split_scenes(folder / "splits.json", split, splits[split], {s["name"] for s in scenes.values()})
     samples = [s for s in tables["sample"] if scenes[s["scene_token"]]["name"] in scene_names]
     sample_time_s = {s["token"]: 1e-6 * s["timestamp"] for s in tables["sample"]}
     categories = {c["token"]: c["name"] for c in tables["category"]}

@@ -84,11 +84,32 @@ def detector_config(name: str, dataset: str | None = None, size: str | None = No
             raise UserError(f"--{next(iter(changes)).replace('_', '-')}: config {result.name} has no camera stream")
         if "frustum_z" in changes:
             changes["frustum_z"] = tuple(changes["frustum_z"])
+        for key in ("depth_loss_weight", "camera_only_loss_weight"):
+            if key in changes and not 0 <= changes[key] < math.inf:
+                raise UserError(f"--{key.replace('_', '-')}: expected a finite weight >= 0, got {changes[key]}")
         result = dataclasses.replace(result, camera=dataclasses.replace(result.camera, **changes))
     weights = result.camera.weights if result.camera is not None else None
     if weights is not None and not Path(weights).is_file():
         raise UserError(f"{weights}: image backbone weights file not found (field camera.weights)")
     return result
+
+
+# option -> (smallest value, whether the smallest is allowed): counts and finite sizes of ``train`` (None = default)
+_TRAINING_BOUNDS = {"max_steps": (1, True), "epochs": (1, True), "batch_size": (1, True), "lr": (0.0, False),
+                    "weight_decay": (0.0, True), "warmup_steps": (0, True), "grad_clip": (0.0, False),
+                    "checkpoint_every": (1, True), "validate_every": (0, True), "precise_bn": (0, True),
+                    "image_rotation": (0.0, True), "workers": (0, True)}
+
+
+def _check_training_options(**options) -> None:
+    """UserError naming the first option that is not a finite number within its bound."""
+    for name, value in options.items():
+        low, inclusive = _TRAINING_BOUNDS[name]
+        if value is None:
+            continue
+        if not math.isfinite(value) or value < low or (value == low and not inclusive):
+            bound = f"{'>=' if inclusive else '>'} {low}"
+            raise UserError(f"--{name.replace('_', '-')}: expected a finite number {bound}, got {value}")
 
 
 def train(config: DetectorConfig, data, out, *, split: str | None = None, val_split: str | None = None,
@@ -109,6 +130,10 @@ def train(config: DetectorConfig, data, out, *, split: str | None = None, val_sp
     from fusion.training.loop import CHECKPOINT, TrainOptions
     from fusion.training.loop import train as run_training
 
+    _check_training_options(max_steps=max_steps, epochs=epochs, batch_size=batch_size, lr=lr,
+                            weight_decay=weight_decay, warmup_steps=warmup_steps, grad_clip=grad_clip,
+                            checkpoint_every=checkpoint_every, validate_every=validate_every, precise_bn=precise_bn,
+                            image_rotation=image_rotation, workers=workers)
     model = build_model(config)  # reject a bad config before any data is read
     recipe = TRAINING[config.size]
     lr_scale = checked_lr_scale(lr_scale if lr_scale is not None else recipe.get("lr_scale", ()))
@@ -173,6 +198,7 @@ def predict(checkpoint, data, split: str, out=None, *, batch_size: int = 2, devi
     from fusion.diagnostics import CameraDiagnostics
     from fusion.inference import evaluate_submission, predict_submissions
 
+    _check_training_options(batch_size=batch_size, workers=workers)
     if device == "cuda" and not torch.cuda.is_available():
         raise UserError("--device cuda: no CUDA device is available")
     model, config = load_trained_model(checkpoint, device)
