@@ -5,6 +5,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -64,7 +65,8 @@ def evaluate_submissions(gt: GroundTruth, paths: Sequence[str | Path], config: E
                           "sectors": sectors.to_dict() if sectors else None, "version": __version__},
                          sort_keys=True, default=str).encode()
     entries = []
-    for index, path in enumerate(tqdm(paths, desc="submissions", unit="file", disable=len(paths) < 2)):
+    bar = tqdm(paths, desc="submissions", unit="file", disable=len(paths) < 2 or not sys.stderr.isatty())
+    for index, path in enumerate(bar):
         path = Path(path)
         try:
             content = path.read_bytes()

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -171,6 +172,15 @@ def apply_overrides(config, overrides: dict, source: str, prefix: str = ""):
     return dataclasses.replace(config, **changes)
 
 
+def _flat(values):
+    """The leaves of nested lists or tuples."""
+    for value in values:
+        if isinstance(value, (list, tuple)):
+            yield from _flat(value)
+        else:
+            yield value
+
+
 def _coerce(value, current, where: str):
     if isinstance(current, bool) or isinstance(value, bool):
         if not isinstance(value, bool) or not isinstance(current, (bool, type(None))):
@@ -179,9 +189,18 @@ def _coerce(value, current, where: str):
     if isinstance(current, tuple):
         if not isinstance(value, (list, tuple)):
             raise ConfigError(f"{where} must be a list, got {value!r}")
+        integers = all(isinstance(v, int) for v in _flat(current)) and any(True for _ in _flat(current))
+        for item in _flat(value):
+            if isinstance(item, bool) or not isinstance(item, (int, float, str)) or \
+                    isinstance(item, float) and not math.isfinite(item):
+                raise ConfigError(f"{where}: expected finite numbers, got {item!r}")
+            if integers and not (isinstance(item, int) or isinstance(item, float) and item.is_integer()):
+                raise ConfigError(f"{where}: expected integers, got {item!r}")
         return tuple(tuple(v) if isinstance(v, list) else v for v in value)
     if isinstance(current, (int, float)) and not isinstance(value, (int, float)):
         raise ConfigError(f"{where} must be a number, got {value!r}")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(f"{where} must be a finite number, got {value!r}")
     if isinstance(current, int) and not isinstance(current, bool) and isinstance(value, float):
         if not value.is_integer():
             raise ConfigError(f"{where} must be an integer, got {value!r}")
@@ -193,13 +212,16 @@ def _coerce(value, current, where: str):
 
 def load_config_file(path: str | Path) -> DetectorConfig:
     """Read a YAML file ``{config: NAME, dataset: D, size: S, <field>: <override>...}``."""
+    from calibkit.io.opencv_yaml import load_yaml
     from fusion.configs import build_config
 
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text())
+        data = load_yaml(path.read_text(encoding="utf-8"))
     except OSError as error:
         raise ConfigError(f"{path}: cannot read ({error.strerror})") from None
+    except UnicodeDecodeError as error:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {error.start})") from None
     except yaml.YAMLError as error:
         raise ConfigError(f"{path}: not valid YAML ({str(error).splitlines()[0]})") from None
     if not isinstance(data, dict):
@@ -211,7 +233,11 @@ def load_config_file(path: str | Path) -> DetectorConfig:
         base = build_config(data.pop("config"), data.pop("dataset"), data.pop("size"))
     except ValueError as error:
         raise ConfigError(f"{path}: {error}") from None
-    return apply_overrides(base, data, str(path))
+    config = apply_overrides(base, data, str(path))
+    for name in ("depth_loss_weight", "camera_only_loss_weight"):
+        if config.camera is not None and getattr(config.camera, name) < 0:
+            raise ConfigError(f"{path}: field 'camera.{name}' must be >= 0, got {getattr(config.camera, name)}")
+    return config
 
 
 def config_from_dict(data: dict) -> DetectorConfig:

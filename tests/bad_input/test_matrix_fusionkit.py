@@ -211,3 +211,28 @@ def test_bad_show_arguments(case, checkpoint, tiny_store, tmp_path, capsys):
                  str(out), *extra]) == 2
     one_error_line(capsys, "fusionkit", *words)
     assert not out.is_file()
+
+
+CONFIG_FILE_ROWS = [
+    ("non-finite", "config: ga_hf_c\ndataset: kitti360\nsize: tiny\nlidar:\n  pillar_channels: [.nan]\n",
+     "field 'lidar.pillar_channels': expected finite numbers"),
+    ("non-finite", "config: ga_hf_c\ndataset: kitti360\nsize: tiny\ncamera:\n  depth_loss_weight: .inf\n",
+     "field 'camera.depth_loss_weight' must be a finite number"),
+    ("wrong count", "config: ga_hf_c\ndataset: kitti360\nsize: tiny\ncamera:\n  camera_only_loss_weight: -1\n",
+     "field 'camera.camera_only_loss_weight' must be >= 0"),
+    ("duplicate", "config: ga_hf_c\nconfig: centerpoint\ndataset: kitti360\nsize: tiny\n", "found key 'config' twice"),
+    ("encoding", b"\xff\xfe", "not UTF-8 text"),
+    ("nesting", "config: ga_hf_c\ndataset: kitti360\nsize: tiny\nx: " + "[" * 5000 + "]" * 5000 + "\n",
+     "nested too deeply"),
+]
+
+
+@pytest.mark.parametrize("kind,content,expected", CONFIG_FILE_ROWS, ids=[f"{r[0]}-{i}" for i, r in
+                                                                         enumerate(CONFIG_FILE_ROWS)])
+def test_config_file_rows(kind, content, expected, tmp_path, capsys):
+    path = tmp_path / "config.yaml"
+    path.write_bytes(content if isinstance(content, bytes) else content.encode())
+    assert main(["params", "--config", str(path)]) == 2
+    message = capsys.readouterr().err.strip()
+    assert len(message.splitlines()) == 1 and str(path) in message and expected in message, message
+    assert "Traceback" not in message

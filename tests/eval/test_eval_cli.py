@@ -151,8 +151,10 @@ def test_leaderboard_pages_have_a_heading_the_nds_definition_one_order_and_no_bo
     in the main table's order; the pages define their NDS and link every plot."""
     folder, paths = files
     out = folder / "board-ties"
+    twin = folder / "model_a_again.json"
+    twin.write_bytes(paths["a"].read_bytes())
     assert cli.main(["leaderboard", "--gt", str(paths["gt"]), "--preset", "dur360bev", str(paths["a"]),
-                     str(paths["a"]), str(paths["b"]), "--names", "A,A again,B", "--sectors", "4",
+                     str(twin), str(paths["b"]), "--names", "A,A again,B", "--sectors", "4",
                      "--out", str(out)]) == 0
     page = (out / "leaderboard.html").read_text()
     assert "<h1>dur360bev leaderboard (ranked by NDS_3)</h1>" in page
