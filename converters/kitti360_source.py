@@ -5,7 +5,6 @@ Frames: poses are T_world<-pose (FRD IMU, 4x4); boxes are world-frame ``transfor
 """
 from __future__ import annotations
 
-import calendar
 import io
 import re
 import xml.etree.ElementTree as ElementTree
@@ -14,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
+from calibkit.io.timestamps import parse_timestamps
 from converters.work import BadInput, read_scan_records, read_text, source_file
 
-TIMESTAMP = re.compile(r"^(\d{4}-\d{2}-\d{2})[ _tT](\d{2}):(\d{2}):(\d{2})(?:\.(\d{1,9}))?$")
 WINDOW = re.compile(r"^data_3d_semantics/train/(?P<seq>[A-Za-z0-9_]+)/static/(?P<start>\d+)_(?P<end>\d+)\.ply$")
 XML_HEAD = re.compile(rb"\s*(?P<declaration><\?xml[^>]*\?>)?\s*<[A-Za-z_][^<>]*>")
 UTF8_COMPATIBLE = re.compile(rb"""encoding\s*=\s*["'](utf-8|us-ascii|ascii)["']""", re.IGNORECASE)
@@ -59,20 +58,10 @@ class XmlBoxes:
 
 def read_timestamps(path: Path) -> list[int | None]:
     """Microseconds since the epoch per line (frame); None for an empty line (dropped frame)."""
-    out: list[int | None] = []
-    for number, line in enumerate(read_text(path).splitlines(), start=1):
-        line = line.strip()
-        if not line:
-            out.append(None)
-            continue
-        match = TIMESTAMP.match(line)
-        if not match:
-            raise BadInput(f"{path}:{number}: not a timestamp 'YYYY-MM-DD HH:MM:SS.nnnnnnnnn': {line[:40]!r}")
-        date, hours, minutes, seconds, fraction = match.groups()
-        year, month, day = (int(v) for v in date.split("-"))
-        whole = calendar.timegm((year, month, day, int(hours), int(minutes), int(seconds), 0, 0, 0))
-        out.append(whole * 1_000_000 + int((fraction or "0").ljust(9, "0")) // 1000)
-    return out
+    try:
+        return parse_timestamps(read_text(path), path)
+    except ValueError as error:
+        raise BadInput(str(error)) from None
 
 
 def read_poses(path: Path) -> dict[int, np.ndarray]:

@@ -14,7 +14,7 @@ import numpy as np
 
 from calibkit.cli_support import UserError
 from calibkit.extrinsics.frames import IMAGE_SUFFIXES, SCAN_SUFFIXES, Frame, expand, frame_stem
-from converters.kitti360_source import read_timestamps
+from calibkit.io.timestamps import parse_timestamps
 
 TIMESTAMPS = "timestamps.txt"
 
@@ -29,7 +29,12 @@ def stamped_files(folder, suffixes, what: str) -> tuple[list[Path], np.ndarray]:
     found = [path for path in (folder / TIMESTAMPS, folder.parent / TIMESTAMPS) if path.is_file()]
     if not found:
         raise UserError(f"{folder}: no {TIMESTAMPS} in this folder or beside it (--timestamps)")
-    stamps = read_timestamps(found[0])
+    try:
+        stamps = parse_timestamps(found[0].read_text(encoding="utf-8-sig"), found[0])
+    except (OSError, UnicodeDecodeError) as error:
+        raise UserError(f"{found[0]}: unreadable ({error})") from None
+    except ValueError as error:
+        raise UserError(str(error)) from None
     if len(stamps) != len(files):
         raise UserError(f"{found[0]}: {len(stamps)} timestamps for {len(files)} {what} files in {folder} "
                         f"(one line per file, in sorted file order)")
