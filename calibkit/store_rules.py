@@ -16,6 +16,8 @@ import math
 from collections import Counter
 from pathlib import Path, PurePosixPath
 
+from calibkit.io.strict_json import unique_keys
+
 # the devkit's predefined split names: their scene lists are hard-coded in the devkit, so a store names its own
 PREDEFINED_SPLITS = ("train", "val", "test", "mini_train", "mini_val", "train_detect", "train_track")
 # the devkit's box_velocity: the neighbouring annotations may be at most this far apart (twice with both neighbours)
@@ -64,14 +66,6 @@ REFERENCES = (
 )
 
 
-def _unique_keys(pairs: list[tuple[str, object]]) -> dict:
-    document = dict(pairs)
-    if len(document) < len(pairs):
-        counts = Counter(key for key, _value in pairs)
-        raise ValueError(f"key {next(k for k, n in counts.items() if n > 1)!r} appears twice in one object")
-    return document
-
-
 def read_store_json(path: Path, what: str):
     """The JSON document of a store file ``path`` (a table or ``splits.json``); ValueError with a one-line message
     naming ``path`` and ``what`` it is when it is missing, unreadable, not UTF-8, not JSON (a byte-order mark
@@ -85,7 +79,7 @@ def read_store_json(path: Path, what: str):
     except UnicodeDecodeError as error:
         raise ValueError(f"{path}: {what} is not UTF-8 (byte {error.start}: {error.reason})") from None
     try:
-        return json.loads(text, object_pairs_hook=_unique_keys)
+        return json.loads(text, object_pairs_hook=unique_keys)
     except json.JSONDecodeError as error:
         raise ValueError(f"{path}: {what} is not valid JSON ({error})") from None
     except RecursionError:

@@ -119,6 +119,8 @@ def render(store: Path, token: str, version: str | None = None) -> bytes:
 
 
 def run(args) -> int:
+    if args.out.suffix.lower() != ".png":
+        raise UserError(f"--out: {args.out}: expected a .png file (the figure is a PNG)")
     atomic_write_bytes(args.out, render(args.store, args.sample, args.version))
     print(f"{args.out}: sample {args.sample}")
     return 0

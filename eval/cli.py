@@ -29,9 +29,12 @@ from eval.subsets import RangeBands, Sectors
 PROG = "evalkit"
 
 
+MAX_SECTORS = 360  # one-degree sectors
+
+
 def _sectors(count: int) -> Sectors | None:
-    if count < 0:
-        raise EvalInputError(f"--sectors must be >= 0, got {count}")
+    if not 0 <= count <= MAX_SECTORS:
+        raise EvalInputError(f"--sectors must be between 0 and {MAX_SECTORS}, got {count}")
     return Sectors.uniform(count) if count else None
 
 

@@ -18,6 +18,7 @@ from calibkit.cli_support import UserError
 from calibkit.errors import CalibrationError
 from calibkit.extrinsics.problem import ExtrinsicRequest, ExtrinsicResult
 from calibkit.extrinsics.rigid import from_vector, matrix, to_vector
+from calibkit.io.strict_json import unique_keys
 
 MIN_PAIRS = 6
 
@@ -87,10 +88,10 @@ def fit_correspondences(bearings: np.ndarray, points: np.ndarray, initial: np.nd
 def read_pairs(path: str):
     """``{"pairs": [{"pixel": [u, v], "lidar": [x, y, z]}, ...]}`` -> pixels (N, 2), points (N, 3)."""
     try:
-        document = json.loads(Path(path).read_text())
+        document = json.loads(Path(path).read_text(encoding="utf-8"), object_pairs_hook=unique_keys)
     except FileNotFoundError:
         raise UserError(f"{path}: no such pairs file") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+    except (OSError, UnicodeDecodeError, ValueError) as error:  # ValueError: invalid JSON or a repeated key
         raise UserError(f"{path}: not a readable JSON file ({error})") from None
     except RecursionError:
         raise UserError(f"{path}: not a readable JSON file (nested too deeply)") from None

@@ -13,6 +13,7 @@ import yaml
 
 from calibkit.errors import CalibrationError
 from calibkit.io.opencv_yaml import load_yaml, where
+from calibkit.io.strict_json import unique_keys
 from calibkit.models import MODELS, CameraModel
 
 
@@ -51,19 +52,11 @@ def camera_from_dict(document: dict, path: str = "<dict>", text: str = "") -> Ca
         raise CalibrationError(f"{where(path, text, field)}: {error}") from None
 
 
-def _unique_keys(pairs: list) -> dict:
-    document = dict(pairs)
-    if len(document) < len(pairs):
-        keys = [key for key, _value in pairs]
-        raise ValueError(f"key {next(k for k in keys if keys.count(k) > 1)!r} appears twice")
-    return document
-
-
 def parse_project(text: str, path: str, suffix: str) -> CameraModel:
     """Camera from the project's JSON or YAML text; invalid syntax, a repeated key or nesting too deep for the
     parser is a CalibrationError naming ``path`` (and the line where known)."""
     try:
-        document = json.loads(text, object_pairs_hook=_unique_keys) if suffix == ".json" else load_yaml(text)
+        document = json.loads(text, object_pairs_hook=unique_keys) if suffix == ".json" else load_yaml(text)
     except json.JSONDecodeError as error:
         raise CalibrationError(f"{path}:{error.lineno}: not valid JSON ({error.msg})") from None
     except RecursionError:

@@ -175,7 +175,8 @@ def test_interrupted_write_leaves_the_previous_output(previous_output, capsys, m
     (b"[" * 100_000 + b"]" * 100_000, "nested too deeply"), (b'{"pairs": [', "not a readable JSON file"),
     (b'{"pairs": []}', "at least 6 are needed"),
     (json.dumps({"pairs": [{"pixel": [1, 2], "lidar": [math.nan, 0, 1]}] * 6}).encode(), "finite numbers"),
-], ids=["nested too deeply", "truncated", "empty", "non-finite"])
+    (b'{"pairs": [], "pairs": []}', "'pairs' appears twice"),
+], ids=["nested too deeply", "truncated", "empty", "non-finite", "duplicate key"])
 def test_bad_extrinsics_pairs(content, words, tmp_path, capsys):
     pairs, out = tmp_path / "pairs.json", tmp_path / "extrinsics.json"
     pairs.write_bytes(content)

@@ -222,12 +222,14 @@ def sample_token(store: Path) -> str:
     return json.loads((store / VERSION / "sample.json").read_text())[0]["token"]
 
 
-@pytest.mark.parametrize("case", ["unknown sample", "read-only"])
+@pytest.mark.parametrize("case", ["unknown sample", "not a PNG name", "read-only"])
 def test_render_refusals(case, tiny_store, tmp_path, capsys, broken_disk):
     token, out = sample_token(tiny_store), tmp_path / "view.png"
     words = ["cannot write"]
     if case == "unknown sample":
         token, words = "nope", ["--sample", "'nope'"]
+    elif case == "not a PNG name":
+        out, words = tmp_path / "view.txt", ["--out", "expected a .png file"]
     else:
         broken_disk(tmp_path, errno.EROFS)
     assert convertkit(["render", str(tiny_store), "--sample", token, "--out", str(out)]) == 2

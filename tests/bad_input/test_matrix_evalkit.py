@@ -144,8 +144,9 @@ def test_bad_configuration(case, files, tmp_path, capsys):
 @pytest.mark.parametrize("option, words", [
     (["--range-bands", "0,nan,inf"], "--range-bands"), (["--range-bands", "40,20"], "--range-bands"),
     (["--range-bands", "0,far"], "--range-bands"), (["--sectors", "-1"], "--sectors"),
-    (["--split", "val"], "predefined"),
-], ids=["non-finite band", "decreasing bands", "band of wrong type", "negative sectors", "predefined split"])
+    (["--sectors", "100000"], "--sectors must be between 0 and 360"), (["--split", "val"], "predefined"),
+], ids=["non-finite band", "decreasing bands", "band of wrong type", "negative sectors", "too many sectors",
+        "predefined split"])
 def test_bad_option(option, words, files, tiny_store, store_pred, capsys):
     gt, pred = (tiny_store, store_pred) if option[0] == "--split" else (files["gt"], files["pred"])
     assert main(["evaluate", "--gt", str(gt), "--pred", str(pred), "--preset", PRESET, *option]) == 2
