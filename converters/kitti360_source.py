@@ -95,7 +95,13 @@ def read_windows(root: Path) -> list[Window]:
             match = WINDOW.match(line.strip())
             if not match or int(match["start"]) > int(match["end"]):
                 raise BadInput(f"{path}:{number}: expected data_3d_semantics/train/<seq>/static/<start>_<end>.ply")
-            windows.append(Window(split, match["seq"], int(match["start"]), int(match["end"])))
+            window = Window(split, match["seq"], int(match["start"]), int(match["end"]))
+            listed = next((w for w in windows if (w.sequence, w.start, w.end) == (window.sequence, window.start,
+                                                                                window.end)), None)
+            if listed is not None:
+                raise BadInput(f"{path}:{number}: window {window.sequence} {window.start}-{window.end} is listed "
+                               f"twice (also in the {listed.split} list)")
+            windows.append(window)
     return windows
 
 

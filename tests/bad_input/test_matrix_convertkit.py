@@ -64,6 +64,9 @@ SOURCE_DAMAGE = {
     "empty calibration": (edit("calibration/image_02.yaml", lambda d: b""), "empty"),
     "non-UTF-8 split list": (edit("data_3d_semantics/train/2013_05_28_drive_val.txt", lambda d: b"\xff\xfe" + d),
                              "utf-8"),
+    "window listed twice": (edit("data_3d_semantics/train/2013_05_28_drive_val.txt",
+                                 lambda d: d.rstrip(b"\n") + b"\n" + d.strip().splitlines()[0] + b"\n"),
+                            "is listed twice"),
 }
 
 
