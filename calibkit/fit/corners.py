@@ -1,9 +1,11 @@
 """Checkerboard inner-corner detection on strongly distorted fisheye images.
 
 Corners are pixels (u = column, v = row), row-major over the inner corners with x along the pattern columns (the
-order of ``converters.synth.board.board_points``).  Detection: ``cv2.findChessboardCornersSB`` (accuracy mode) on
-the image, else on one perspective patch rectified towards the textured region with an approximate lens model and
-mapped back; both end with ``cv2.cornerSubPix`` in the original image with a window sized to the local spacing.
+order of ``converters.synth.board.board_points``).  Detection tries OpenCV's detectors from the cheapest to the
+most thorough (``DETECTORS``: ``cv2.findChessboardCornersSB`` in accuracy mode, the same with
+``CALIB_CB_EXHAUSTIVE``, then the classic quad-based ``cv2.findChessboardCorners``; docs/cameras.md §4.5) on the
+image, and only then on one perspective patch rectified towards the textured region with an approximate lens model
+and mapped back; all end with ``cv2.cornerSubPix`` in the original image with a window sized to the local spacing.
 """
 from __future__ import annotations
 
@@ -16,6 +18,7 @@ import calibkit
 from calibkit.fit.corner_refine import tangent_frames
 
 SB_FLAGS = cv2.CALIB_CB_ACCURACY
+CLASSIC_FLAGS = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
 PATCH_SIZE = 480  # px, rectified patch side
 MIN_SPACING_PX = 3.0  # closer neighbouring corners cannot be located reliably
 SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
@@ -24,8 +27,9 @@ SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
 @dataclasses.dataclass(frozen=True)
 class Detection:
     corners: np.ndarray | None  # (rows * cols, 2) pixels, None when rejected
-    method: str  # "direct", "rectified" or "" when rejected
+    method: str  # name in DETECTORS, "rectified" or "" when rejected
     reason: str  # why the view was rejected; "" when accepted
+    image: np.ndarray | None = None  # (H, W) the grey lens image the board was found in, kept for refinement
 
 
 def board_points(pattern, square: float) -> np.ndarray:
@@ -100,6 +104,32 @@ def _outside(gray: np.ndarray, corners: np.ndarray) -> str:
     return "board reaches outside the image"
 
 
+def _sb(gray, pattern):
+    return cv2.findChessboardCornersSB(gray, tuple(pattern), flags=SB_FLAGS)
+
+
+def _sb_exhaustive(gray, pattern):
+    return cv2.findChessboardCornersSB(gray, tuple(pattern), flags=SB_FLAGS | cv2.CALIB_CB_EXHAUSTIVE)
+
+
+def _classic(gray, pattern):
+    return cv2.findChessboardCorners(gray, tuple(pattern), flags=CLASSIC_FLAGS)
+
+
+# (method name, detector (grey, pattern) -> (found, corners)), tried in this order until one finds the board.
+DETECTORS = (("sb", _sb), ("sb-exhaustive", _sb_exhaustive), ("classic", _classic))
+
+
+def find_board(gray: np.ndarray, pattern) -> tuple[np.ndarray | None, str]:
+    """Unrefined corners (rows * cols, 2) of the first of ``DETECTORS`` that finds the whole board, and its name;
+    (None, "") when none does."""
+    for name, detector in DETECTORS:
+        found, corners = detector(gray, pattern)
+        if found:
+            return corners.reshape(-1, 2).astype(np.float64), name
+    return None, ""
+
+
 def _textured_direction(gray: np.ndarray, approx: calibkit.OCam):
     """Mean ray and angular radius (rad) of the high-contrast region, or None when the image has none."""
     valid = cv2.erode((gray > 0).astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool)
@@ -138,10 +168,9 @@ def detect_rectified(gray: np.ndarray, pattern, approx: calibkit.OCam):
     uv, valid = approx.project(local @ rotation.T)
     maps = np.where(valid[..., None], uv, -1.0).astype(np.float32)
     patch = cv2.remap(gray, maps[..., 0], maps[..., 1], cv2.INTER_LINEAR, borderValue=0)
-    ok, corners = cv2.findChessboardCornersSB(patch, tuple(pattern), flags=SB_FLAGS)
-    if not ok:
+    corners, _ = find_board(patch, pattern)
+    if corners is None:
         return None
-    corners = corners.reshape(-1, 2).astype(np.float64)
     local = np.concatenate([(corners - centre) / focal, np.ones((len(corners), 1))], 1)
     back, valid = approx.project(local @ rotation.T)
     return back if np.all(valid) else None
@@ -153,14 +182,9 @@ def detect_corners(gray: np.ndarray, pattern, approx: calibkit.OCam | None = Non
     ``approx`` is a rough model of the lens (e.g. an equidistant one of the nominal field of view) used only to
     rectify the fallback patch; the final corners are always refined in ``gray`` itself.
     """
-    ok, corners = cv2.findChessboardCornersSB(gray, tuple(pattern), flags=SB_FLAGS)
-    method = "direct"
-    if ok:
-        corners = corners.reshape(-1, 2).astype(np.float64)
-    elif approx is not None:
+    corners, method = find_board(gray, pattern)
+    if corners is None and approx is not None:
         corners, method = detect_rectified(gray, pattern, approx), "rectified"
-    else:
-        corners = None
     if corners is None:
         return Detection(None, "", f"no complete {pattern[0]}x{pattern[1]} board found")
     reason = check_grid(corners, pattern) or _outside(gray, corners)

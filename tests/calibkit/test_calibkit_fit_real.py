@@ -1,0 +1,60 @@
+"""Corner detection on real Ricoh Theta S photos (tests/data/theta-s, see PROVENANCE.md) against OpenCV's own
+detectors on the same files: calibkit finds the board wherever any of them does, at the same corners."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+import calibkit
+from calibkit.fit.corners import detect_corners
+
+DATA = Path(__file__).resolve().parents[1] / "data" / "theta-s"
+# frame: the first detector of calibkit's cascade that finds its board
+FRAMES = {"front0001.png": "sb", "front0017.png": "sb-exhaustive", "front0021.png": "classic",
+          "back0039.png": "sb-exhaustive"}
+PATTERN = (8, 5)
+EXHAUSTIVE = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
+CLASSIC = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+
+
+def grey(name: str) -> np.ndarray:
+    return cv2.imread(str(DATA / name), cv2.IMREAD_GRAYSCALE)
+
+
+def opencv_corners(image: np.ndarray):
+    """OpenCV's corners (M, 2) of the board in ``image`` (SB exhaustive, else classic + cornerSubPix), or None."""
+    found, corners = cv2.findChessboardCornersSB(image, PATTERN, flags=EXHAUSTIVE)
+    if not found:
+        found, corners = cv2.findChessboardCorners(image, PATTERN, flags=CLASSIC)
+        if found:
+            criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
+            corners = cv2.cornerSubPix(image, corners, (3, 3), (-1, -1), criteria)
+    return corners.reshape(-1, 2).astype(float) if found else None
+
+
+@pytest.mark.parametrize("name", FRAMES)
+def test_every_board_opencv_finds_is_found_at_the_same_corners(name):
+    image = grey(name)
+    reference = opencv_corners(image)
+    assert reference is not None  # the vendored frames all show a whole board that OpenCV can find
+    found = detect_corners(image, PATTERN, calibkit.OCam.equidistant(640, 640, 200.0))
+    assert found.corners is not None, found.reason
+    assert found.method == FRAMES[name]
+    # The same grid, in OpenCV's order or reversed (calibkit fixes the half-turn ambiguity by the dark square):
+    # a shifted or mis-ordered grid would be a whole square (~20 px) off.  Single corners differ by up to ~3 px
+    # where a square is weakly lit (the two sub-pixel refiners disagree there; the fit refines them again).
+    distance = min((np.linalg.norm(corners - reference, axis=1) for corners in (found.corners, found.corners[::-1])),
+                   key=np.max)
+    spacing = np.linalg.norm(np.diff(reference.reshape(5, 8, 2), axis=1), axis=-1).min()
+    assert distance.max() < 0.25 * spacing and np.median(distance) < 0.5
+
+
+def test_the_frames_are_the_ones_opencvs_fast_mode_misses():
+    """Why boards were lost: SB without CALIB_CB_EXHAUSTIVE (the old detector) misses three of the four boards;
+    the classic detector is the only one that finds the board of front0021."""
+    fast = [cv2.findChessboardCornersSB(grey(n), PATTERN, flags=cv2.CALIB_CB_ACCURACY)[0] for n in FRAMES]
+    exhaustive = [cv2.findChessboardCornersSB(grey(n), PATTERN, flags=EXHAUSTIVE)[0] for n in FRAMES]
+    assert fast == [True, False, False, False] and exhaustive == [True, True, False, True]
