@@ -1,6 +1,7 @@
 """``calibkit fit-ocam`` and ``calibkit fit-mei``: register with ``add_commands(subparsers)`` in calibkit's CLI."""
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from calibkit.cli_support import UserError, parse_pattern
@@ -25,13 +26,19 @@ def _fit(model: str):
         if args.order is not None and not 2 <= args.order <= 12:
             raise UserError(f"--order must lie between 2 and 12, got {args.order}")
         results = run(args.paths, _pattern(args.pattern), args.square, model=model, dual=args.dual_fisheye,
-                      fov_deg=args.fov, order=args.order, out=Path(args.out))
+                      fov_deg=args.fov, order=args.order, out=Path(args.out), keep_outliers=args.keep_outliers)
         for result in results:
             state = "" if result.converged else " (DID NOT CONVERGE)"
             skipped = ", ".join(f"{f.name}: {r}" for f, r in result.rejected) or "none"
             order = "" if result.order is None else f", order {result.order}"
             print(f"{result.name}: {len(result.files)} views{order}, RMS {result.rms_px:.4f} px{state}; "
                   f"skipped: {skipped}")
+            for file, reason in result.dropped:
+                print(f"{result.name}: removed {file.name}: {reason}")
+            for note in result.notes:
+                print(f"{result.name}: warning: {note}")
+        if args.dual_fisheye:
+            print(f"rig: {json.loads((Path(args.out) / 'rig.json').read_text())['source']}")
         print(f"wrote {args.out}/report.html")
     return handler
 
@@ -49,6 +56,8 @@ def add_commands(subparsers) -> None:
                          help="Dur360BEV-style 2:1 frames: two lenses, each half stored rotated by 90 deg")
         sub.add_argument("--fov", type=float, default=200.0,
                          help="nominal full field of view in degrees (fallback detection, inverse polynomial range)")
-        sub.add_argument("--order", type=int, help="OCam taylor order (default: chosen per lens from 3-6 by the "
-                                                   "Bayesian information criterion on the refined corners)")
+        sub.add_argument("--order", type=int, help="OCam taylor order (default: chosen per lens on held-out views, "
+                                                   "from 3-6, widened when the choice is 6)")
+        sub.add_argument("--keep-outliers", action="store_true",
+                         help="keep the corners and views the outlier rules reject (they are still reported)")
         sub.add_argument("--out", required=True, help="output folder")

@@ -107,8 +107,9 @@ def _solve(residual, vector, shared, bounds, loss):
 def refine_ocam(initial: OCam, rotations, translations, board: np.ndarray, pixels: np.ndarray,
                 order: int = 4, loss: str = "huber", weights=None) -> OCamFit:
     """Refine ``initial`` (whose stretch is taken symmetrised) and the poses on corners ``pixels`` (V, M, 2) of
-    ``board`` points (M, 3), residuals weighted by ``weights`` (V, M) (default 1); the reported RMS values are of
-    the unweighted pixel residuals, the covariance is the weighted fit's."""
+    ``board`` points (M, 3), residuals weighted by ``weights`` (V, M) (default 1; 0 leaves a corner out); the
+    reported RMS values are of the unweighted pixel residuals of the corners left in, the covariance is the
+    weighted fit's."""
     views, points = pixels.shape[:2]
     weights = np.ones((views, points)) if weights is None else np.asarray(weights, dtype=float)
     pixel_weights, ray_weights = (np.repeat(weights[..., None], k, -1).ravel() for k in (2, 3))
@@ -130,9 +131,10 @@ def refine_ocam(initial: OCam, rotations, translations, board: np.ndarray, pixel
     xc, yc, c, d, ss, fitted_poses = _unpack(pixel.x, order, views)
     camera = OCam(ss=tuple(ss), invpol=(), xc=xc, yc=yc, c=c, d=d, e=d, width=initial.width,
                   height=initial.height)
-    residual = pixel.fun.reshape(views, points, 2) / weights[..., None]
+    residual = _pixel_residuals(pixel.x, order, board, pixels).reshape(views, points, 2)
+    kept = weights > 0
     squared = np.sum(residual ** 2, axis=-1)
-    dof = max(residual.size - pixel.x.size, 1)
+    dof = max(2 * int(kept.sum()) - pixel.x.size, 1)
     sigma0 = float(np.sqrt(np.sum(pixel.fun ** 2) / dof))
     covariance = np.linalg.pinv(pixel.jac.T @ pixel.jac) * sigma0 ** 2
     std = np.sqrt(np.clip(np.diag(covariance), 0, None))
@@ -141,7 +143,7 @@ def refine_ocam(initial: OCam, rotations, translations, board: np.ndarray, pixel
     std[5:shared] /= RADIUS_UNIT ** np.arange(2, order + 1)  # back to the units of ss
     names = list(INTRINSIC_NAMES) + ["a0"] + [f"a{i}" for i in range(2, order + 1)]
     return OCamFit(camera=camera, rotations=list(Rotation.from_rotvec(fitted_poses[:, :3]).as_matrix()),
-                   translations=list(fitted_poses[:, 3:]), rms_px=float(np.sqrt(np.mean(squared))),
-                   per_view_rms_px=np.sqrt(np.mean(squared, axis=1)), parameter_names=names,
+                   translations=list(fitted_poses[:, 3:]), rms_px=float(np.sqrt(np.mean(squared[kept]))),
+                   per_view_rms_px=np.sqrt(np.sum(squared * kept, 1) / np.maximum(kept.sum(1), 1)), parameter_names=names,
                    parameter_std=std[:shared], correlation=correlation, sigma0_px=sigma0,
                    converged=bool(pixel.status > 0))

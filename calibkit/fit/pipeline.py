@@ -6,6 +6,7 @@ mapped back to the stored frame only for the report.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 from pathlib import Path
 
@@ -18,18 +19,20 @@ from calibkit.errors import CalibrationError
 from calibkit.fit.corner_refine import refine_corners, window_radii
 from calibkit.fit.corners import board_points, detect_corners
 from calibkit.fit.images import collect_images, read_grey
-from calibkit.fit.dual import BACK_TO_BACK, LENSES, rig_from_shared_views, split_dual
+from calibkit.fit.dual import (BACK_TO_BACK, LENSES, RIG_AGREEMENT_DEG, RIG_AGREEMENT_M, RIG_MIN_AGREEING,
+                              agreeing_views, average_transform, shared_view_transforms, split_dual)
 from calibkit.fit.mei import fit_mei
+from calibkit.fit import outliers
 from calibkit.fit.ocam import MIN_VIEWS, fit_ocam
-from calibkit.fit.report import write_report
+from calibkit.fit.order import choose_order
+from calibkit.fit.parallel import parallel_map
+from calibkit.fit.report import write_failure_report, write_report
 from calibkit.models.ocam import polynomial, polynomial_derivative
 
 OCAM_TO_OPENCV = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # native OCam axes -> OpenCV
-OUTLIER_VIEW_FACTOR = 3.0  # a view whose RMS exceeds this multiple of the median is reported
-OUTLIER_CORNER_SIGMAS = 5.0
 REFINE_PASSES = 2  # model-based corner refinement followed by a refit, after the fit on cv2.cornerSubPix corners
 DEFAULT_ORDER = 4  # OCam taylor order of the fits that drive the corner refinement
-ORDER_CHOICES = (3, 4, 5, 6)  # taylor orders compared when none is given
+REJECTION_ROUNDS = 3  # most hard-rejection refits (each after the corners and views it rejects are removed)
 INVPOL_TOLERANCES_PX = (0.01, 0.001, 0.0001)  # invpol fit tolerances tried until the polynomial is monotonic
 
 
@@ -40,45 +43,64 @@ class LensResult:
     files: list  # image file of each used view
     pixels: np.ndarray  # (V, M, 2) detected corners, upright pixels
     residuals: np.ndarray  # (V, M, 2) fitted minus detected
-    rms_px: float
-    per_view_rms_px: np.ndarray  # (V,)
+    rms_px: float  # over the kept corners
+    per_view_rms_px: np.ndarray  # (V,) over each view's kept corners
     parameter_names: list
     parameter_std: np.ndarray
     converged: bool
     rejected: list  # (file, reason) of the images without a usable board
     methods: list  # detection method of each used view
     order: int | None = None  # OCam taylor order (None for MEI)
-    weights: np.ndarray | None = None  # (V, M) corner weights of the OCam fit (None: unweighted)
+    weights: np.ndarray | None = None  # (V, M) corner weights of the OCam fit, 0 for a rejected corner (None: MEI)
+    dropped: list = dataclasses.field(default_factory=list)  # (file, reason) of the views and corners removed
+    notes: list = dataclasses.field(default_factory=list)  # warnings about the fit (order at the range edge)
+
+    @property
+    def kept(self) -> np.ndarray:
+        """(V, M) corners in the final fit."""
+        return np.ones(self.pixels.shape[:2], bool) if self.weights is None else self.weights > 0
 
     @property
     def outlier_views(self) -> list:
-        limit = OUTLIER_VIEW_FACTOR * float(np.median(self.per_view_rms_px))
-        return [f for f, rms in zip(self.files, self.per_view_rms_px) if rms > limit]
+        """Used views the outlier rule would still reject (only with ``--keep-outliers``)."""
+        return [f for f, out in zip(self.files, outliers.view_outliers(self.per_view_rms_px)) if out]
 
     @property
     def outlier_corners(self) -> list:
-        """(file, corner index) of residuals beyond OUTLIER_CORNER_SIGMAS robust standard deviations."""
-        norm = np.linalg.norm(self.residuals, axis=-1)
-        sigma = 1.4826 * float(np.median(norm)) / 1.1774  # median of a 2-D Rayleigh is 1.1774 sigma
-        views, corners = np.nonzero(norm > OUTLIER_CORNER_SIGMAS * max(sigma, 1e-9))
+        """(file, corner index) of kept corners the outlier rule would still reject."""
+        views, corners = np.nonzero(outliers.corner_outliers(self.residuals, self.kept))
         return [(self.files[v], int(c)) for v, c in zip(views, corners)]
 
 
-def detect_all(files, pattern, dual: bool, fov_deg: float, progress: bool = True):
-    """Per lens, a list of (file, Detection); and the upright lens size (W, H)."""
-    detections = {lens: [] for lens in (LENSES if dual else ("camera",))}
-    size = approx = None
-    for path in tqdm(files, desc="corners", unit="image", disable=not progress):
-        grey = read_grey(path, size)
-        if size is None:
-            size = (grey.shape[1], grey.shape[0])
-        halves = split_dual(grey) if dual else {"camera": grey}
-        if approx is None:
-            height, width = next(iter(halves.values())).shape
-            approx = calibkit.OCam.equidistant(width, height, fov_deg)
-        for lens, image in halves.items():
-            detections[lens].append((path, detect_corners(image, pattern, approx)))
-    return detections, (approx.width, approx.height)
+class InsufficientViews(UserError):
+    """Too few usable board views for one lens."""
+
+    def __init__(self, lens: str, found: int, images: int, report: Path | None = None):
+        where = "" if report is None else f" (why each image was rejected: {report})"
+        super().__init__(f"{lens}: {found} usable board views found in {images} images, at least {MIN_VIEWS} are "
+                         f"needed{where}")
+
+
+def _detect_file(path, pattern, dual: bool, fov_deg: float, size) -> dict:
+    """{lens: Detection} of one image file (``size`` = expected (W, H) of the whole frame)."""
+    grey = read_grey(path, size)
+    halves = split_dual(grey) if dual else {"camera": grey}
+    height, width = next(iter(halves.values())).shape
+    approx = calibkit.OCam.equidistant(width, height, fov_deg)
+    found = {lens: detect_corners(image, pattern, approx) for lens, image in halves.items()}
+    return {lens: dataclasses.replace(d, image=halves[lens]) if d.corners is not None else d
+            for lens, d in found.items()}
+
+
+def detect_all(files, pattern, dual: bool, fov_deg: float, progress: bool = True, workers: int | None = None):
+    """Per lens, a list of (file, Detection); and the upright lens size (W, H).  Images are read and searched in
+    parallel (:func:`parallel_map`), each frame once for both lenses."""
+    first = read_grey(files[0])
+    size = (first.shape[1], first.shape[0])
+    task = functools.partial(_detect_file, pattern=pattern, dual=dual, fov_deg=fov_deg, size=size)
+    found = parallel_map(task, list(files), "corners", progress, workers)
+    detections = {lens: [(path, per_file[lens]) for path, per_file in zip(files, found)] for lens in found[0]}
+    return detections, ((size[1], size[1]) if dual else size)
 
 
 def _ocam_residuals(fit, board, pixels):
@@ -97,64 +119,103 @@ def _fit_model(model, board, pixels, size, order, weights=None):
     return fit, fit.camera, fit.residuals
 
 
-def _lens_image(path, name: str) -> np.ndarray:
-    grey = read_grey(path)
-    return grey if name == "camera" else split_dual(grey)[name]
+def _refine_view(view, pattern, camera) -> np.ndarray:
+    """Model-based refinement of one (lens image (H, W), corners (M, 2)) pair."""
+    image, corners = view
+    return refine_corners(image, corners, pattern, camera)
 
 
-def choose_order(board, pixels, size, weights=None, known=None):
-    """(order, fit): the OCam taylor order of ``ORDER_CHOICES`` with the lowest Bayesian information criterion
-    ``N ln(RSS / N) + k ln N`` on corners ``pixels`` (V, M, 2) (N residual components, k parameters; fits weighted
-    by ``weights`` (V, M), RSS unweighted) and its fit; ``known`` {order: fit} holds fits already made on the same
-    corners and weights."""
-    fits = dict(known or {})
-    for order in ORDER_CHOICES:
-        if order not in fits:
-            try:
-                fits[order] = fit_ocam(board, pixels, *size, order=order, weights=weights)
-            except CalibrationError:
-                continue
-    count = pixels.size
-    scores = {order: count * np.log(fit.rms_px ** 2 / 2) + (len(fit.parameter_names) + 6 * len(pixels))
-              * np.log(count) for order, fit in fits.items() if order in ORDER_CHOICES}
-    if not scores:
-        raise CalibrationError(f"corners: no OCam order of {ORDER_CHOICES} gives a valid lens")
-    best = min(scores, key=scores.get)
-    return best, fits[best]
+def _refined(images, pixels, pattern, camera, desc, progress, workers) -> np.ndarray:
+    task = functools.partial(_refine_view, pattern=pattern, camera=camera)
+    return np.array(parallel_map(task, list(zip(images, pixels)), desc, progress, workers))
 
 
-def fit_lens(name, model, detections, board, pattern, size, order, fov_deg) -> LensResult:
+def _reject(files, fit_residuals, kept, in_fit):
+    """One round of the outlier rules (:func:`outliers.rejections`) on the views ``in_fit`` (V,) bool of residuals
+    ``fit_residuals`` (V, M, 2) with kept corners ``kept`` (V, M): (newly rejected corners (V, M), newly rejected
+    views (V,), reasons [(file, text)]); no view is rejected when fewer than MIN_VIEWS would be left."""
+    views = np.flatnonzero(in_fit)
+    corners, bad, reasons = np.zeros_like(kept), np.zeros(len(kept), bool), []
+    found_corners, found_views, texts = outliers.rejections(fit_residuals[views], kept[views])
+    if in_fit.sum() - found_views.sum() < MIN_VIEWS:
+        found_views[:] = False  # too few would be left: keep them, the report still flags them
+    corners[views], bad[views] = found_corners & ~found_views[:, None], found_views
+    for index, view in enumerate(views):
+        if found_views[index]:
+            reasons.append((files[view], texts[index]))
+        reasons += [(files[view], f"corner {c}: {np.linalg.norm(fit_residuals[view, c]):.2f} px, {texts[index]}")
+                    for c in np.flatnonzero(corners[view])]
+    return corners, bad, reasons
+
+
+def reject_outliers(model, board, pixels, size, order, weights, files, first):
+    """Remove what the rules of :mod:`calibkit.fit.outliers` reject from the fit ``first`` = (fit, camera,
+    residuals (V, M, 2)) of corners ``pixels`` (V, M, 2) with ``weights`` (V, M) (None: MEI) and refit, for up to
+    ``REJECTION_ROUNDS`` rounds.  Returns (fit, camera, residuals of the views left, views left (V,) bool, kept
+    corners (V, M) bool, [(file, reason)] of what was removed)."""
+    fit, camera, residuals = first
+    in_fit, kept, dropped = np.ones(len(pixels), bool), np.ones(pixels.shape[:2], bool), []
+    for _ in range(REJECTION_ROUNDS):
+        full = np.zeros(pixels.shape[:2] + (2,))
+        full[in_fit] = residuals
+        corners, views, reasons = _reject(files, full, kept, in_fit)
+        if model == "mei":
+            corners[:], reasons = False, [r for r in reasons if r[1].startswith("view")]
+        if not (corners.any() or views.any()):
+            break
+        kept &= ~corners
+        in_fit &= ~views
+        dropped += reasons
+        fit, camera, residuals = _fit_model(model, board, pixels[in_fit], size, order,
+                                            None if weights is None else weights[in_fit] * kept[in_fit])
+    return fit, camera, residuals, in_fit, kept, dropped
+
+
+def fit_lens(name, model, detections, board, pattern, size, order, fov_deg, keep_outliers: bool = False,
+             progress: bool = False, workers: int | None = None) -> LensResult:
     """Fit ``model`` ("ocam" or "mei") to the accepted detections of one lens, refining the corners on the
     fitted model (:mod:`calibkit.fit.corner_refine`) and refitting ``REFINE_PASSES`` times (OCam: weighted by the
-    square root of each corner's refinement window radius, :func:`window_radii`); ``order`` None picks the OCam
-    order by :func:`choose_order` on the refined corners."""
+    square root of each corner's refinement window radius, :func:`window_radii`); then, unless ``keep_outliers``,
+    the corners and views the rules of :mod:`calibkit.fit.outliers` reject are removed and the fit repeated (MEI:
+    views only); ``order`` None picks the OCam order on held-out views (:func:`choose_order`)."""
     used = [(path, d) for path, d in detections if d.corners is not None]
     rejected = [(path, d.reason) for path, d in detections if d.corners is None]
     if len(used) < MIN_VIEWS:
-        raise UserError(f"{name}: {len(used)} usable board views found in {len(detections)} images, at least "
-                        f"{MIN_VIEWS} are needed")
+        raise InsufficientViews(name, len(used), len(detections))
+    files = [path for path, _ in used]
     pixels = np.array([d.corners for _, d in used])
+    images = [d.image for _, d in used]
     working = order or DEFAULT_ORDER
     fit, camera, residuals = _fit_model(model, board, pixels, size, working)
-    images = [_lens_image(path, name) for path, _ in used]
     weights = None
-    for _ in range(REFINE_PASSES):
-        pixels = np.array([refine_corners(image, view, pattern, camera) for image, view in zip(images, pixels)])
+    for number in range(1, REFINE_PASSES + 1):
+        pixels = _refined(images, pixels, pattern, camera, f"{name}: refine corners ({number}/{REFINE_PASSES})",
+                          progress, workers)
         if model == "ocam":
             radii = np.array([window_radii(view, pattern, camera) for view in pixels])
             weights = np.sqrt(radii / np.mean(radii))  # RMS 1
         fit, camera, residuals = _fit_model(model, board, pixels, size, working, weights)
+    in_fit, kept, dropped = np.ones(len(pixels), bool), np.ones(pixels.shape[:2], bool), []
+    if not keep_outliers:
+        fit, camera, residuals, in_fit, kept, dropped = reject_outliers(model, board, pixels, size, working,
+                                                                        weights, files, (fit, camera, residuals))
+    pixels, kept = pixels[in_fit], kept[in_fit]
+    weights = None if weights is None else weights[in_fit] * kept
+    notes = []
     if model == "ocam":
         if order is None:
-            order, fit = choose_order(board, pixels, size, weights, {working: fit})
-            camera, residuals = fit.camera, _ocam_residuals(fit, board, pixels)
-        camera = full_range_invpol(camera, fov_deg, pixels)
+            choice = choose_order(board, pixels, size, weights, progress, workers)
+            order, notes = choice.order, list(choice.notes)
+            if order != working:
+                fit, camera, residuals = _fit_model(model, board, pixels, size, order, weights)
+        camera = full_range_invpol(camera, fov_deg, pixels[kept])
     else:
         order = None
-    squared = np.sum(residuals ** 2, axis=-1)
-    return LensResult(name, camera, [p for p, _ in used], pixels, residuals, float(np.sqrt(squared.mean())),
-                      np.sqrt(squared.mean(1)), list(fit.parameter_names), np.asarray(fit.parameter_std),
-                      bool(fit.converged), rejected, [d.method for _, d in used], order, weights)
+    rms = outliers.view_rms(residuals, kept)
+    overall = float(np.sqrt(np.sum(np.sum(residuals ** 2, -1) * kept) / kept.sum()))
+    return LensResult(name, camera, [f for f, keep in zip(files, in_fit) if keep], pixels, residuals, overall, rms,
+                      list(fit.parameter_names), np.asarray(fit.parameter_std), bool(fit.converged), rejected,
+                      [d.method for (_, d), keep in zip(used, in_fit) if keep], order, weights, dropped, notes)
 
 
 def full_range_invpol(camera: calibkit.OCam, fov_deg: float, pixels) -> calibkit.OCam:
@@ -197,38 +258,55 @@ def write_outputs(out: Path, model: str, results: list[LensResult], rig: dict | 
 
 
 def estimate_rig(results: dict, board, pattern) -> dict:
-    """rig.json content: front_from_rear from boards seen whole by both lenses (their refined corners), else the
-    nominal layout."""
+    """rig.json content: front_from_rear averaged over the boards seen whole by both lenses (their refined
+    corners) whose per-view transforms agree (:func:`agreeing_views`), else the nominal layout with the reason."""
     cameras = {lens: results[lens].camera for lens in LENSES}
     refined = {lens: dict(zip(results[lens].files, results[lens].pixels)) for lens in LENSES}
     shared = [(corners, refined["rear"][path]) for path, corners in refined["front"].items() if path in refined["rear"]]
     document = {"frame": "front_from_rear maps rear-lens camera points (OpenCV axes) into the front lens's frame",
                 "views_seen_by_both": len(shared)}
+    transforms = shared_view_transforms(cameras, board, shared) if shared else np.zeros((0, 4, 4))
     if (pattern[0] + pattern[1]) % 2 == 0 and shared:
         reason = "the board is symmetric under a half turn, so shared views cannot be matched corner to corner"
-    elif shared:
-        matrix, spread = rig_from_shared_views(cameras, board, shared)
-        document.update(source="boards seen by both lenses", front_from_rear=matrix.tolist(),
-                        rotation_spread_deg=[float(s) for s in spread])
-        return document
+    elif len(transforms):
+        agree, angle, offset = agreeing_views(transforms)
+        document.update(views_agreeing=int(agree.sum()))
+        if agree.sum() >= max(RIG_MIN_AGREEING, len(transforms) / 2):
+            matrix, spread = average_transform(transforms[agree])
+            document.update(source="boards seen by both lenses", front_from_rear=matrix.tolist(),
+                            rotation_spread_deg=[float(s) for s in spread])
+            return document
+        reason = (f"the {len(transforms)} boards seen by both lenses disagree on the lens-to-lens pose: only "
+                  f"{int(agree.sum())} lie within {RIG_AGREEMENT_DEG:g} deg and {RIG_AGREEMENT_M:g} m of their "
+                  f"medoid (rotations {np.median(angle):.1f} deg from it in the median, up to {angle.max():.1f} deg); "
+                  "were the two lenses recorded at the same time?")
     else:
         reason = "no board was seen whole by both lenses"
-    document.update(source=f"nominal back-to-back lenses ({reason})", front_from_rear=BACK_TO_BACK.tolist())
+    document.update(source=f"nominal back-to-back lenses ({reason})", front_from_rear=BACK_TO_BACK.tolist(),
+                    reason=reason)
     return document
 
 
 def run(paths, pattern, square: float, model: str = "ocam", dual: bool = False, fov_deg: float = 200.0,
-        order: int | None = 4, out: Path = Path("calibration"), progress: bool = True) -> list[LensResult]:
+        order: int | None = 4, out: Path = Path("calibration"), progress: bool = True, keep_outliers: bool = False,
+        workers: int | None = None) -> list[LensResult]:
     """Calibrate the lens (or both lenses of a dual-fisheye camera) from checkerboard images into ``out``
-    (``order`` None: the OCam order is chosen per lens, :func:`choose_order`)."""
+    (``order`` None: the OCam order is chosen per lens, :func:`choose_order`).  A lens with too few usable views
+    still gets a report listing why each image was rejected, then InsufficientViews is raised."""
     out = Path(out)
     files = collect_images(paths)
     board = board_points(pattern, square)
-    detections, size = detect_all(files, pattern, dual, fov_deg, progress)
-    results = {lens: fit_lens(lens, model, found, board, pattern, size, order, fov_deg)
-               for lens, found in detections.items()}
+    detections, size = detect_all(files, pattern, dual, fov_deg, progress, workers)
+    short = [lens for lens, found in detections.items() if sum(d.corners is not None for _, d in found) < MIN_VIEWS]
+    if short:
+        out.mkdir(parents=True, exist_ok=True)
+        write_failure_report(out, detections, MIN_VIEWS)
+        found = sum(d.corners is not None for _, d in detections[short[0]])
+        raise InsufficientViews(short[0], found, len(detections[short[0]]), out / "report.html")
+    results = {lens: fit_lens(lens, model, found, board, pattern, size, order, fov_deg, keep_outliers, progress,
+                              workers) for lens, found in detections.items()}
     rig = estimate_rig(results, board, pattern) if dual else None
     out.mkdir(parents=True, exist_ok=True)
     write_outputs(out, model, list(results.values()), rig)
-    write_report(out, model, list(results.values()), rig)
+    write_report(out, model, list(results.values()), rig, progress, fov_deg)
     return list(results.values())

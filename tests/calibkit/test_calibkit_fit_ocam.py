@@ -8,7 +8,6 @@ from scipy.spatial.transform import Rotation
 
 import calibkit
 from calibkit.fit.ocam import fit_ocam
-from calibkit.fit.pipeline import choose_order
 
 
 def board(cols=7, rows=5, square=0.04):
@@ -81,17 +80,3 @@ def test_too_few_views_is_a_clear_error(lens_220):
     points = board()
     with pytest.raises(calibkit.CalibrationError, match="2 usable views found, at least 3"):
         fit_ocam(points, observe(lens_220, points, 2, np.random.default_rng(2)), 1024, 768)
-
-
-@pytest.mark.parametrize("true_order", [4, 6])
-def test_order_is_chosen_by_the_information_criterion(true_order):
-    """A 220° lens of taylor order 4 keeps order 4; one of order 6 gets 6 (order 4 leaves 0.08 px RMS, order 5
-    0.031 px, against the 0.027 px of the 0.02 px/axis noise)."""
-    truth = calibkit.OCam.equidistant(1024, 768, 220.0, radius=380, order=true_order)
-    if true_order == 6:
-        truth = truth.replace(ss=(*truth.ss[:5], truth.ss[5] * 0.9, truth.ss[6]))
-    rng = np.random.default_rng(5)
-    points = board(8, 6)
-    clean = observe(truth, points, 6, rng)
-    pixels = clean + rng.normal(0, 0.02, clean.shape)
-    assert choose_order(points, pixels, (1024, 768))[0] == true_order

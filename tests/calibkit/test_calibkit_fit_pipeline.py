@@ -233,5 +233,6 @@ def test_bad_input_is_one_line_and_exit_code_2(tmp_path, single_set, capsys):
     err = capsys.readouterr().err  # the progress bar precedes the one-line message
     assert "Traceback" not in err
     assert err.strip().splitlines()[-1] == ("calibkit: error: camera: 2 usable board views found in 2 images, "
-                                            "at least 3 are needed")
+                                            f"at least 3 are needed (why each image was rejected: {tmp_path}/o/"
+                                            "report.html)")
     assert calibkit_fit(["fit-ocam", str(empty), "--pattern", "6x6", "--square", "0.03", "--out", "x"]) == 2

@@ -10,6 +10,7 @@ import pytest
 
 import calibkit
 from calibkit.fit.corners import detect_corners
+from calibkit.fit.pipeline import detect_all
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "theta-s"
 # frame: the first detector of calibkit's cascade that finds its board
@@ -58,3 +59,18 @@ def test_the_frames_are_the_ones_opencvs_fast_mode_misses():
     fast = [cv2.findChessboardCornersSB(grey(n), PATTERN, flags=cv2.CALIB_CB_ACCURACY)[0] for n in FRAMES]
     exhaustive = [cv2.findChessboardCornersSB(grey(n), PATTERN, flags=EXHAUSTIVE)[0] for n in FRAMES]
     assert fast == [True, False, False, False] and exhaustive == [True, True, False, True]
+
+
+def test_dual_frames_find_both_lenses_in_parallel(tmp_path):
+    """Raw Theta S layout (left: front turned counter-clockwise, right: back turned clockwise), 2 worker
+    processes: each lens half is found, as OpenCV finds it in the upright image."""
+    files = []
+    for k, (left, right) in enumerate((("front0017.png", "back0039.png"), ("front0021.png", "back0039.png"))):
+        frame = np.hstack([cv2.rotate(grey(left), cv2.ROTATE_90_COUNTERCLOCKWISE),
+                           cv2.rotate(grey(right), cv2.ROTATE_90_CLOCKWISE)])
+        files.append(tmp_path / f"dual_{k}.png")
+        cv2.imwrite(str(files[-1]), frame)
+    detections, size = detect_all(files, PATTERN, dual=True, fov_deg=200.0, progress=False, workers=2)
+    assert size == (640, 640)
+    for lens in ("front", "rear"):
+        assert [d.corners is not None for _, d in detections[lens]] == [True, True], lens

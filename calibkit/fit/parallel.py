@@ -1,0 +1,51 @@
+"""Per-image work spread over processes, in order, with a progress bar.
+
+The worker processes are started with ``spawn`` (a forked child inherits OpenCV's and OpenBLAS's thread pools in
+a broken state and can deadlock in its first call) and kept for the life of the program, so that each phase of a
+calibration does not pay their start-up (importing calibkit) again.
+"""
+from __future__ import annotations
+
+import atexit
+import multiprocessing
+import os
+from concurrent.futures import ProcessPoolExecutor
+
+import cv2
+from tqdm import tqdm
+
+_POOLS: dict[int, ProcessPoolExecutor] = {}
+
+
+def _single_threaded() -> None:
+    cv2.setNumThreads(1)  # the processes already use every core
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+
+
+def default_workers() -> int:
+    """One worker process per core this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def _pool(workers: int) -> ProcessPoolExecutor:
+    if workers not in _POOLS:
+        _POOLS[workers] = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                                              initializer=_single_threaded)
+    return _POOLS[workers]
+
+
+@atexit.register
+def _shutdown() -> None:
+    for pool in _POOLS.values():
+        pool.shutdown(cancel_futures=True)
+    _POOLS.clear()
+
+
+def parallel_map(function, items: list, desc: str, progress: bool = True, workers: int | None = None) -> list:
+    """``[function(item) for item in items]`` computed in ``workers`` processes (default: one per core; 1 runs in
+    this process), shown as a tqdm bar named ``desc``.  ``function`` and the items must pickle."""
+    workers = min(workers or default_workers(), len(items))
+    bar = dict(desc=desc, total=len(items), disable=not progress)
+    if workers <= 1:
+        return [function(item) for item in tqdm(items, **bar)]
+    return list(tqdm(_pool(workers).map(function, items), **bar))
