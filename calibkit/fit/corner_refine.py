@@ -4,15 +4,13 @@
 squares it is biased by several hundredths of a pixel.  Here each corner's neighbourhood is mapped through a camera
 model onto the tangent plane of the corner's ray (where the board's edges are straight), scaled back to image
 pixels by the model's local Jacobian, and a blurred saddle ``a + b * erf(d1 / (sqrt 2 s)) * erf(d2 / (sqrt 2 s))``
-(``d1``, ``d2``: signed distances to the two grid lines through the corner) is fitted to the pixels by one sparse
-``scipy.optimize.least_squares`` over all corners.  The fitted crossing is mapped back through the same model, so
-an error of the model cancels to first order.  The window reaches to just before the neighbouring grid lines.
+(``d1``, ``d2``: signed distances to the two grid lines through the corner) is fitted to the pixels by one
+Levenberg-Marquardt run per corner, all corners batched (:func:`fit_saddles`).  The fitted crossing is mapped back
+through the same model, so an error of the model cancels to first order.  The window reaches to just before the neighbouring grid lines.
 """
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import least_squares
-from scipy.sparse import csr_matrix
 from scipy.special import erf
 
 MAX_RADIUS = 10  # px, largest window radius
@@ -21,6 +19,10 @@ MIN_RADIUS = 2.0  # px
 MAX_SHIFT = 1.0  # px: a refinement that moves a corner further is rejected (the previous position is kept)
 PARAMETERS = 7  # crossing (2), line angles (2), offset, amplitude, log blur
 MIN_PIXELS = PARAMETERS + 2  # a corner with fewer usable window pixels keeps its position
+LOSS_SCALE = 10.0  # grey levels: residuals beyond count less (soft L1)
+MAX_ITERATIONS = 50
+STEP_TOLERANCE = 1e-10
+COST_TOLERANCE = 1e-8
 _OFFSETS = np.stack(np.meshgrid(np.arange(-MAX_RADIUS, MAX_RADIUS + 1), np.arange(-MAX_RADIUS, MAX_RADIUS + 1)),
                     -1).reshape(-1, 2)
 _OFFSETS = _OFFSETS[np.hypot(_OFFSETS[:, 0], _OFFSETS[:, 1]) <= MAX_RADIUS]  # (K, 2) integer disc
@@ -94,6 +96,56 @@ def _saddle(params: np.ndarray, points: np.ndarray, derivatives: bool = False):
     return value, jacobian
 
 
+def _normal_equations(params, owner, points, values, count):
+    """Per corner: robust cost (N,), J^T W J (N, 7, 7) and J^T W r (N, 7) of the saddle residuals under the
+    soft-L1 loss (IRLS weights ``1 / sqrt(1 + (r / LOSS_SCALE)^2)``)."""
+    value, jacobian = _saddle(params[owner], points, derivatives=True)
+    residual = value - values
+    squared = (residual / LOSS_SCALE) ** 2
+    cost = np.bincount(owner, 2 * LOSS_SCALE ** 2 * (np.sqrt(1 + squared) - 1), count)
+    weighted = jacobian / np.sqrt(1 + squared)[:, None]
+    starts = np.searchsorted(owner, np.arange(count))
+    present = np.bincount(owner, minlength=count) > 0
+    normal = np.zeros((count, PARAMETERS, PARAMETERS))
+    gradient = np.zeros((count, PARAMETERS))
+    normal[present] = np.add.reduceat(weighted[:, :, None] * jacobian[:, None, :], starts[present])
+    gradient[present] = np.add.reduceat(weighted * residual[:, None], starts[present])
+    return cost, normal, gradient
+
+
+def fit_saddles(start: np.ndarray, owner: np.ndarray, points: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Saddle parameters (N, 7) fitted from ``start`` (N, 7) to the grey ``values`` (P,) at rectified ``points``
+    (P, 2) of corner ``owner`` (P,) (sorted): one Levenberg-Marquardt run per corner, all corners at once (the
+    corners do not interact), robust soft-L1 loss of scale ``LOSS_SCALE`` grey levels; a corner stops when a step
+    lowers its cost by less than ``COST_TOLERANCE`` relative or moves its parameters by less than
+    ``STEP_TOLERANCE`` relative."""
+    params, count = start.copy(), len(start)
+    damping = np.full(count, 1e-3)
+    cost, normal, gradient = _normal_equations(params, owner, points, values, count)
+    active = np.bincount(owner, minlength=count) > 0
+    for _ in range(MAX_ITERATIONS):
+        if not active.any():
+            break
+        system = normal[active].copy()
+        diagonal = np.einsum("nii->ni", system)
+        diagonal *= 1 + damping[active, None]
+        diagonal += 1e-12
+        step = np.zeros_like(params)
+        step[active] = -np.linalg.solve(system, gradient[active][..., None])[..., 0]
+        trial = params + step
+        points_in = active[owner]
+        trial_cost, trial_normal, trial_gradient = _normal_equations(trial, owner[points_in], points[points_in],
+                                                                     values[points_in], count)
+        better = active & (trial_cost < cost)
+        converged = better & ((cost - trial_cost < COST_TOLERANCE * cost) | (
+            np.max(np.abs(step), 1) < STEP_TOLERANCE * (1 + np.max(np.abs(params), 1))))
+        params[better], cost[better] = trial[better], trial_cost[better]
+        normal[better], gradient[better] = trial_normal[better], trial_gradient[better]
+        damping = np.where(better, damping / 3, damping * 4)
+        active &= ~converged & (damping < 1e10)
+    return params
+
+
 def window_radii(corners: np.ndarray, pattern, camera) -> np.ndarray:
     """The saddle window radius (M,) px of each corner of one view, a measure of its precision.
 
@@ -130,19 +182,8 @@ def refine_corners(image: np.ndarray, corners: np.ndarray, pattern, camera) -> n
                     points)
     start[:, 5] = (np.bincount(owner, shape * (values - start[owner, 4]), len(corners))
                    / np.maximum(np.bincount(owner, shape * shape, len(corners)), 1e-9))
-    columns = (owner[:, None] * PARAMETERS + np.arange(PARAMETERS)).ravel()
-    rows = np.arange(0, columns.size + 1, PARAMETERS)
-
-    def residual(vector):
-        return _saddle(vector.reshape(-1, PARAMETERS)[owner], points) - values
-
-    def jacobian_of(vector):
-        derivative = _saddle(vector.reshape(-1, PARAMETERS)[owner], points, derivatives=True)[1]
-        return csr_matrix((derivative.ravel(), columns, rows), shape=(len(owner), vector.size))
-
-    fit = least_squares(residual, start.ravel(), jac=jacobian_of, x_scale="jac", loss="soft_l1", f_scale=10.0,
-                        xtol=1e-10, max_nfev=50)
-    crossing = fit.x.reshape(-1, PARAMETERS)[:, :2]
+    fitted = fit_saddles(start, owner, points, values)
+    crossing = fitted[:, :2]
     tangent = np.linalg.solve(jacobian, crossing[..., None])[..., 0]
     back, ok = camera.project(np.einsum("mij,mj->mi", frames, np.column_stack([tangent, np.ones(len(tangent))])))
     keep = (ok & np.all(np.isfinite(back), 1) & (np.linalg.norm(back - corners, axis=1) <= MAX_SHIFT)
