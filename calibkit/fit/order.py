@@ -1,9 +1,10 @@
 """Choice of the OCam taylor order on held-out views (docs/cameras.md §4.6).
 
-Each candidate order is fitted on half of the views and scored by the pixel RMS of the other half, where only the
-held-out views' poses are fitted; then the halves swap.  The lowest order whose held-out RMS is within
-``ORDER_TOLERANCE`` of the best is chosen, so an order that only bends the curve where no board was seen (which
-held-out views within the boards cannot reward) is not taken for a marginal gain.  A choice at the top of the range
+Each candidate order is fitted on some views and scored by the pixel RMS of the others, where only the held-out
+views' poses are fitted: even views against odd ones and back, and the views reaching least far from the centre
+against the outer third (``OUTER_SHARE``), which measures how the curve extrapolates past the boards it was fitted
+on.  The lowest order whose held-out RMS over the three is within ``ORDER_TOLERANCE`` of the best is chosen, so
+a marginal gain does not buy a curve that bends where no board was seen.  A choice at the top of the range
 widens the range by ``WIDEN_STEP`` orders up to ``MAX_ORDER``, and a note says so.
 """
 from __future__ import annotations
@@ -20,8 +21,10 @@ from calibkit.fit.pose import pose_from_rays, refine_pose
 
 ORDER_CHOICES = (3, 4, 5, 6)  # taylor orders compared first
 MAX_ORDER = 10
+FALLBACK_ORDER = 4  # with fewer than 2 * MIN_VIEWS views
 WIDEN_STEP = 2
 ORDER_TOLERANCE = 0.05  # relative: held-out RMS this close to the best counts as equally good
+OUTER_SHARE = 1 / 3  # views held out as the outermost (largest corner radius from the image centre)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,17 +59,20 @@ def _score(task, board, pixels, size, weights):
 
 def choose_order(board, pixels, size, weights=None, progress: bool = False, workers: int | None = None) -> OrderChoice:
     """The OCam order for corners ``pixels`` (V, M, 2) of ``board`` (M, 3) in an image of ``size`` (W, H), fits
-    weighted by ``weights`` (V, M) (0: corner left out), by two-fold held-out RMS (even / odd views)."""
+    weighted by ``weights`` (V, M) (0: corner left out), by held-out RMS (even / odd views, inner / outer views)."""
     weights = np.ones(pixels.shape[:2]) if weights is None else np.asarray(weights, dtype=float)
     halves = (np.arange(0, len(pixels), 2), np.arange(1, len(pixels), 2))
+    reach = np.max(np.linalg.norm(pixels - (np.array(size) - 1) / 2, axis=-1), axis=1)
+    by_reach = np.argsort(reach)
+    inner = int(round(len(pixels) * (1 - OUTER_SHARE)))
+    splits = [halves, halves[::-1], (np.sort(by_reach[:inner]), np.sort(by_reach[inner:]))]
     if min(map(len, halves)) < MIN_VIEWS:
-        raise CalibrationError(f"corners: choosing the order needs {2 * MIN_VIEWS} views, got {len(pixels)}; "
-                               "give --order")
+        return OrderChoice(FALLBACK_ORDER, {}, [f"{len(pixels)} views are too few to choose the order on held-out "
+                                                f"views (at least {2 * MIN_VIEWS}); order {FALLBACK_ORDER} used"])
     score = functools.partial(_score, board=board, pixels=pixels, size=size, weights=weights)
     scores, notes, orders = {}, [], list(ORDER_CHOICES)
     while True:
-        tasks = [(order, train, held) for order in orders if order not in scores
-                 for train, held in (halves, halves[::-1])]
+        tasks = [(order, train, held) for order in orders if order not in scores for train, held in splits]
         results = parallel_map(score, tasks, "order selection", progress, workers)
         for order in orders:
             if order not in scores:

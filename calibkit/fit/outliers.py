@@ -3,9 +3,12 @@
 After the robust (Huber) fit, a corner is rejected when its residual exceeds ``CORNER_SIGMAS`` robust standard
 deviations of the kept corners' residuals; a view when more than ``MAX_CORNER_SHARE`` of its corners are, or when
 its RMS over the corners left exceeds both ``VIEW_FACTOR`` times the median view RMS and that median plus
-``VIEW_EXCESS_PX``; the fit is then repeated.
+``VIEW_EXCESS_PX``; the fit is then repeated.  The limits are those of the first fit and stay fixed over the
+rounds, so that the spread shrinking as outliers leave does not reject ever more.
 """
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 
@@ -27,10 +30,20 @@ def corner_sigma(residuals: np.ndarray, kept: np.ndarray) -> float:
     return float(np.median(np.linalg.norm(residuals, axis=-1)[kept])) / RAYLEIGH_MEDIAN
 
 
-def corner_outliers(residuals: np.ndarray, kept: np.ndarray) -> np.ndarray:
-    """(V, M) kept corners whose residual (V, M, 2) is beyond ``CORNER_SIGMAS`` robust standard deviations."""
-    limit = CORNER_SIGMAS * max(corner_sigma(residuals, kept), 1e-9)
-    return kept & (np.linalg.norm(residuals, axis=-1) > limit)
+@dataclasses.dataclass(frozen=True)
+class Limits:
+    sigma_px: float  # robust per-axis standard deviation of the corner residuals
+    corner_px: float  # residual length beyond which a corner is rejected
+    view_px: float  # RMS over its kept corners beyond which a view is rejected
+
+
+def limits(residuals: np.ndarray, kept: np.ndarray) -> Limits:
+    """The rejection limits of residuals (V, M, 2) with kept corners ``kept`` (V, M); the view limit is taken
+    over the corners left once those beyond the corner limit are out."""
+    sigma = corner_sigma(residuals, kept)
+    corner_px = CORNER_SIGMAS * max(sigma, 1e-9)
+    rms = view_rms(residuals, kept & (np.linalg.norm(residuals, axis=-1) <= corner_px))
+    return Limits(sigma, corner_px, view_limit(rms))
 
 
 def view_limit(rms: np.ndarray) -> float:
@@ -39,28 +52,21 @@ def view_limit(rms: np.ndarray) -> float:
     return max(VIEW_FACTOR * median, median + VIEW_EXCESS_PX)
 
 
-def view_outliers(rms: np.ndarray) -> np.ndarray:
-    """(V,) views whose RMS ``rms`` (V,) is beyond :func:`view_limit`."""
-    return rms > view_limit(rms)
-
-
-def rejections(residuals: np.ndarray, kept: np.ndarray) -> tuple[np.ndarray, np.ndarray, list]:
+def rejections(residuals: np.ndarray, kept: np.ndarray, limit: Limits) -> tuple[np.ndarray, np.ndarray, list]:
     """(rejected corners (V, M), rejected views (V,), one reason text per view) of residuals (V, M, 2) with kept
-    corners ``kept`` (V, M); a view's text describes its rejection, or its rejected corners' limit."""
-    corners = corner_outliers(residuals, kept)
+    corners ``kept`` (V, M) under ``limit``; a view's text describes its rejection, or its corners' limit."""
+    corners = kept & (np.linalg.norm(residuals, axis=-1) > limit.corner_px)
     share = corners.sum(1) / np.maximum(kept.sum(1), 1)
     rms = view_rms(residuals, kept & ~corners)
-    limit = view_limit(rms)
-    sigma = corner_sigma(residuals, kept & ~corners)
-    views = (share > MAX_CORNER_SHARE) | (rms > limit)
+    views = (share > MAX_CORNER_SHARE) | (rms > limit.view_px)
     texts = []
     for index in range(len(residuals)):
         if share[index] > MAX_CORNER_SHARE:
             texts.append(f"view: {corners[index].sum()} of {kept[index].sum()} corners beyond "
-                         f"{CORNER_SIGMAS:g} sigma ({sigma:.3f} px)")
+                         f"{CORNER_SIGMAS:g} sigma ({limit.corner_px:.3f} px)")
         elif views[index]:
-            texts.append(f"view: RMS {rms[index]:.3f} px > {limit:.3f} px (the larger of {VIEW_FACTOR:g} x the "
-                         f"median and the median + {VIEW_EXCESS_PX:g} px)")
+            texts.append(f"view: RMS {rms[index]:.3f} px > {limit.view_px:.3f} px (the larger of {VIEW_FACTOR:g} x "
+                         f"the median and the median + {VIEW_EXCESS_PX:g} px)")
         else:
-            texts.append(f"residual beyond {CORNER_SIGMAS:g} sigma ({sigma:.3f} px)")
+            texts.append(f"residual beyond {CORNER_SIGMAS:g} sigma ({limit.corner_px:.3f} px)")
     return corners, views, texts

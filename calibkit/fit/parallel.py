@@ -1,12 +1,14 @@
 """Per-image work spread over processes, in order, with a progress bar.
 
 The worker processes are started with ``spawn`` (a forked child inherits OpenCV's and OpenBLAS's thread pools in
-a broken state and can deadlock in its first call) and kept for the life of the program, so that each phase of a
+a broken state and can deadlock in its first call), with single-threaded BLAS and OpenCV (one process per core
+already fills the machine; more threads only spin), and kept for the life of the program, so that each phase of a
 calibration does not pay their start-up (importing calibkit) again.
 """
 from __future__ import annotations
 
 import atexit
+import contextlib
 import multiprocessing
 import os
 from concurrent.futures import ProcessPoolExecutor
@@ -17,9 +19,26 @@ from tqdm import tqdm
 _POOLS: dict[int, ProcessPoolExecutor] = {}
 
 
+SINGLE_THREADED = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}  # read by BLAS when a process loads it
+
+
 def _single_threaded() -> None:
-    cv2.setNumThreads(1)  # the processes already use every core
-    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    cv2.setNumThreads(1)
+
+
+@contextlib.contextmanager
+def _child_environment():
+    """``SINGLE_THREADED`` in the environment while worker processes are started (they copy it), then restored."""
+    previous = {name: os.environ.get(name) for name in SINGLE_THREADED}
+    os.environ.update(SINGLE_THREADED)
+    try:
+        yield
+    finally:
+        for name, value in previous.items():
+            if value is None:
+                os.environ.pop(name)
+            else:
+                os.environ[name] = value
 
 
 def default_workers() -> int:
@@ -48,4 +67,6 @@ def parallel_map(function, items: list, desc: str, progress: bool = True, worker
     bar = dict(desc=desc, total=len(items), disable=not progress)
     if workers <= 1:
         return [function(item) for item in tqdm(items, **bar)]
-    return list(tqdm(_pool(workers).map(function, items), **bar))
+    with _child_environment():  # map submits every item now, starting the workers still missing
+        results = _pool(workers).map(function, items)
+    return list(tqdm(results, **bar))

@@ -60,15 +60,18 @@ class LensResult:
         """(V, M) corners in the final fit."""
         return np.ones(self.pixels.shape[:2], bool) if self.weights is None else self.weights > 0
 
+    def _still_rejected(self):
+        return outliers.rejections(self.residuals, self.kept, outliers.limits(self.residuals, self.kept))
+
     @property
     def outlier_views(self) -> list:
-        """Used views the outlier rule would still reject (only with ``--keep-outliers``)."""
-        return [f for f, out in zip(self.files, outliers.view_outliers(self.per_view_rms_px)) if out]
+        """Used views the outlier rules would still reject (only with ``--keep-outliers``)."""
+        return [f for f, out in zip(self.files, self._still_rejected()[1]) if out]
 
     @property
     def outlier_corners(self) -> list:
-        """(file, corner index) of kept corners the outlier rule would still reject."""
-        views, corners = np.nonzero(outliers.corner_outliers(self.residuals, self.kept))
+        """(file, corner index) of kept corners the outlier rules would still reject."""
+        views, corners = np.nonzero(self._still_rejected()[0])
         return [(self.files[v], int(c)) for v, c in zip(views, corners)]
 
 
@@ -130,13 +133,14 @@ def _refined(images, pixels, pattern, camera, desc, progress, workers) -> np.nda
     return np.array(parallel_map(task, list(zip(images, pixels)), desc, progress, workers))
 
 
-def _reject(files, fit_residuals, kept, in_fit):
-    """One round of the outlier rules (:func:`outliers.rejections`) on the views ``in_fit`` (V,) bool of residuals
-    ``fit_residuals`` (V, M, 2) with kept corners ``kept`` (V, M): (newly rejected corners (V, M), newly rejected
-    views (V,), reasons [(file, text)]); no view is rejected when fewer than MIN_VIEWS would be left."""
+def _reject(files, fit_residuals, kept, in_fit, limit):
+    """One round of the outlier rules (:func:`outliers.rejections` under ``limit``) on the views ``in_fit`` (V,)
+    bool of residuals ``fit_residuals`` (V, M, 2) with kept corners ``kept`` (V, M): (newly rejected corners
+    (V, M), newly rejected views (V,), reasons [(file, text)]); no view is rejected when fewer than MIN_VIEWS would
+    be left."""
     views = np.flatnonzero(in_fit)
     corners, bad, reasons = np.zeros_like(kept), np.zeros(len(kept), bool), []
-    found_corners, found_views, texts = outliers.rejections(fit_residuals[views], kept[views])
+    found_corners, found_views, texts = outliers.rejections(fit_residuals[views], kept[views], limit)
     if in_fit.sum() - found_views.sum() < MIN_VIEWS:
         found_views[:] = False  # too few would be left: keep them, the report still flags them
     corners[views], bad[views] = found_corners & ~found_views[:, None], found_views
@@ -151,14 +155,15 @@ def _reject(files, fit_residuals, kept, in_fit):
 def reject_outliers(model, board, pixels, size, order, weights, files, first):
     """Remove what the rules of :mod:`calibkit.fit.outliers` reject from the fit ``first`` = (fit, camera,
     residuals (V, M, 2)) of corners ``pixels`` (V, M, 2) with ``weights`` (V, M) (None: MEI) and refit, for up to
-    ``REJECTION_ROUNDS`` rounds.  Returns (fit, camera, residuals of the views left, views left (V,) bool, kept
-    corners (V, M) bool, [(file, reason)] of what was removed)."""
+    ``REJECTION_ROUNDS`` rounds under the limits of the first fit.  Returns (fit, camera, residuals of the views
+    left, views left (V,) bool, kept corners (V, M) bool, [(file, reason)] of what was removed)."""
     fit, camera, residuals = first
     in_fit, kept, dropped = np.ones(len(pixels), bool), np.ones(pixels.shape[:2], bool), []
+    limit = outliers.limits(residuals, kept)
     for _ in range(REJECTION_ROUNDS):
         full = np.zeros(pixels.shape[:2] + (2,))
         full[in_fit] = residuals
-        corners, views, reasons = _reject(files, full, kept, in_fit)
+        corners, views, reasons = _reject(files, full, kept, in_fit, limit)
         if model == "mei":
             corners[:], reasons = False, [r for r in reasons if r[1].startswith("view")]
         if not (corners.any() or views.any()):
@@ -177,7 +182,8 @@ def fit_lens(name, model, detections, board, pattern, size, order, fov_deg, keep
     fitted model (:mod:`calibkit.fit.corner_refine`) and refitting ``REFINE_PASSES`` times (OCam: weighted by the
     square root of each corner's refinement window radius, :func:`window_radii`); then, unless ``keep_outliers``,
     the corners and views the rules of :mod:`calibkit.fit.outliers` reject are removed and the fit repeated (MEI:
-    views only); ``order`` None picks the OCam order on held-out views (:func:`choose_order`)."""
+    views only).  ``order`` None picks the OCam order on held-out views (:func:`choose_order`) before the
+    rejection, and again after it when something was removed."""
     used = [(path, d) for path, d in detections if d.corners is not None]
     rejected = [(path, d.reason) for path, d in detections if d.corners is None]
     if len(used) < MIN_VIEWS:
@@ -195,19 +201,26 @@ def fit_lens(name, model, detections, board, pattern, size, order, fov_deg, keep
             radii = np.array([window_radii(view, pattern, camera) for view in pixels])
             weights = np.sqrt(radii / np.mean(radii))  # RMS 1
         fit, camera, residuals = _fit_model(model, board, pixels, size, working, weights)
+    notes = []
+    if model == "ocam" and order is None:
+        choice = choose_order(board, pixels, size, weights, progress, workers)
+        working, notes = choice.order, list(choice.notes)
+        if working != DEFAULT_ORDER:
+            fit, camera, residuals = _fit_model(model, board, pixels, size, working, weights)
     in_fit, kept, dropped = np.ones(len(pixels), bool), np.ones(pixels.shape[:2], bool), []
     if not keep_outliers:
         fit, camera, residuals, in_fit, kept, dropped = reject_outliers(model, board, pixels, size, working,
                                                                         weights, files, (fit, camera, residuals))
     pixels, kept = pixels[in_fit], kept[in_fit]
     weights = None if weights is None else weights[in_fit] * kept
-    notes = []
+    if model == "ocam" and order is None and dropped:  # choose again without what was removed
+        choice = choose_order(board, pixels, size, weights, progress, workers)
+        notes = list(choice.notes)
+        if choice.order != working:
+            working = choice.order
+            fit, camera, residuals = _fit_model(model, board, pixels, size, working, weights)
     if model == "ocam":
-        if order is None:
-            choice = choose_order(board, pixels, size, weights, progress, workers)
-            order, notes = choice.order, list(choice.notes)
-            if order != working:
-                fit, camera, residuals = _fit_model(model, board, pixels, size, order, weights)
+        order = working
         camera = full_range_invpol(camera, fov_deg, pixels[kept])
     else:
         order = None

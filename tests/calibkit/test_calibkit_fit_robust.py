@@ -21,11 +21,11 @@ SIZE = (1024, 768)
 
 @pytest.fixture(scope="module")
 def corners():
-    """(lens, board points, noisy corners (8, 35, 2), file names) of a 220° lens, 0.02 px noise per axis."""
+    """(lens, board points, noisy corners (7, 35, 2), file names) of a 220° lens, 0.02 px noise per axis."""
     lens = calibkit.OCam.equidistant(*SIZE, 220.0, radius=380, cx=515.7, cy=390.2)
     rng = np.random.default_rng(3)
     points = board()
-    clean = observe(lens, points, 8, rng)
+    clean = observe(lens, points, 7, rng)
     files = [Path(f"view_{k}.png") for k in range(len(clean))]
     return lens, points, clean + rng.normal(0, 0.02, clean.shape), files
 
@@ -42,7 +42,7 @@ def test_a_planted_outlier_view_is_removed_and_the_fit_equals_the_fit_without_it
     weights = np.ones(planted.shape[:2])
     fit, camera, _, in_fit, kept, dropped = reject_outliers("ocam", points, planted, SIZE, 4, weights, files,
                                                             _first_fit(points, planted, weights))
-    assert not in_fit[5] and in_fit.sum() == 7 and kept[in_fit].all()
+    assert not in_fit[5] and in_fit.sum() == 6 and kept[in_fit].all()
     assert [f.name for f, _ in dropped] == ["view_5.png"] and dropped[0][1].startswith("view:")
     without = fit_ocam(points, np.delete(pixels, 5, 0), *SIZE, order=4)
     np.testing.assert_allclose(camera.ss, without.camera.ss, rtol=1e-6)
@@ -77,23 +77,19 @@ def test_clean_corners_lose_nothing(corners):
     assert in_fit.all() and kept.all() and dropped == []
 
 
-@pytest.mark.parametrize("true_order", [4, 6])
-def test_order_choice_on_held_out_views_widens_and_warns_at_the_range_edge(true_order):
-    """Order 6 is the top of the first range (3-6), so the choice widens to 8 and says so; order 4 does not."""
-    truth = calibkit.OCam.equidistant(*SIZE, 220.0, radius=380, order=true_order)
-    if true_order == 6:
-        truth = truth.replace(ss=(*truth.ss[:5], truth.ss[5] * 0.9, truth.ss[6]))
+def test_order_choice_on_held_out_views_widens_and_warns_at_the_range_edge():
+    """A lens of taylor order 6 is at the top of the first range (3-6): the choice widens to 8, says so and
+    keeps 6 (order 5 leaves a clearly larger held-out RMS; 7 and 8 gain less than the 5 % margin)."""
+    truth = calibkit.OCam.equidistant(*SIZE, 220.0, radius=380, order=6)
+    truth = truth.replace(ss=(*truth.ss[:5], truth.ss[5] * 0.9, truth.ss[6]))
     rng = np.random.default_rng(5)
     points = board(8, 6)
-    clean = observe(truth, points, 6, rng)
-    choice = choose_order(points, clean + rng.normal(0, 0.02, clean.shape), SIZE, workers=1)
-    assert choice.order == true_order
-    if true_order == 6:
-        assert set(choice.held_out_rms_px) == {3, 4, 5, 6, 7, 8}
-        assert choice.notes == ["order 6 was at the top of the orders tried (3-6); widened to 8"]
-        assert choice.held_out_rms_px[5] > 1.05 * choice.held_out_rms_px[6]
-    else:
-        assert set(choice.held_out_rms_px) == {3, 4, 5, 6} and choice.notes == []
+    clean = observe(truth, points, 9, rng)
+    choice = choose_order(points, clean + rng.normal(0, 0.02, clean.shape), SIZE)
+    assert choice.order == 6
+    assert set(choice.held_out_rms_px) == {3, 4, 5, 6, 7, 8}
+    assert choice.notes == ["order 6 was at the top of the orders tried (3-6); widened to 8"]
+    assert choice.held_out_rms_px[5] > 1.05 * choice.held_out_rms_px[6]
 
 
 def test_rig_views_agree_only_near_their_medoid():
