@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from calibkit.board_effects import Effects, apply_to_board_set, check_effects
 from calibkit.cli_support import ArgumentParser, UserError, atomic_write_bytes, parse_pattern, run_cli
 from calibkit.dur360bev_fill import add_command as add_fill_dur360bev_command
 from calibkit.extrinsics.commands import add_commands as add_extrinsics_commands
@@ -82,8 +83,13 @@ def _synth_board(args) -> None:
 
     if args.views < 1 or args.square <= 0:
         raise UserError("--views must be at least 1 and --square positive")
+    effects = Effects(args.blur, args.vignetting, args.uneven_light, args.noise, args.jpeg, args.circle)
+    if check_effects(effects):
+        raise UserError(check_effects(effects))
     write_board_set(args.file, Path(args.out), args.views, parse_pattern(args.pattern), args.square, args.seed,
                     dual_fisheye=args.dual_fisheye)
+    if effects.any():
+        apply_to_board_set(Path(args.out), effects, args.seed)
     print(f"wrote {args.views} board views and synthetic_ground_truth.json to {args.out}")
 
 
@@ -120,6 +126,17 @@ def build_parser() -> ArgumentParser:
     sub.add_argument("--seed", type=int, default=0, help="random seed (same seed, same bytes)")
     sub.add_argument("--dual-fisheye", action="store_true",
                      help="Dur360BEV-style 2:1 frames holding two back-to-back lenses, each half rotated by 90 deg")
+    effects = sub.add_argument_group("real-photo effects (calibkit.board_effects; deterministic for a --seed)")
+    effects.add_argument("--blur", type=float, default=0.0, help="Gaussian lens blur sigma in px")
+    effects.add_argument("--vignetting", type=float, default=0.0,
+                         help="brightness lost at the image-circle edge, 0-1 (gain 1 - v r^2)")
+    effects.add_argument("--uneven-light", type=float, default=0.0,
+                         help="relative brightness change of a linear ramp in a random direction per view, 0-1")
+    effects.add_argument("--noise", type=float, default=0.0, help="sensor noise standard deviation, grey levels")
+    effects.add_argument("--jpeg", type=int, default=0, help="JPEG round trip at this quality, 1-100")
+    effects.add_argument("--circle", type=float, default=0.0,
+                         help="black outside an image circle of this radius (share of half the lens image's side), "
+                              "so boards near the edge are cut")
     add_fit_commands(commands)
     add_extrinsics_commands(commands)
     add_synth_lidar_board_command(commands)
