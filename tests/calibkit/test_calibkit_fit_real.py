@@ -10,6 +10,7 @@ import pytest
 
 import calibkit
 from calibkit.fit.corners import detect_corners
+from calibkit.cli import main
 from calibkit.fit.pipeline import detect_all
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "theta-s"
@@ -74,3 +75,40 @@ def test_dual_frames_find_both_lenses_in_parallel(tmp_path):
     assert size == (640, 640)
     for lens in ("front", "rear"):
         assert [d.corners is not None for _, d in detections[lens]] == [True, True], lens
+
+
+def fit_ocam_cli(*arguments) -> int:
+    return main(["fit-ocam", *map(str, arguments), "--pattern", "8x5", "--square", "0.03"])
+
+
+def test_bad_input_is_one_line_exit_2_with_per_image_reasons_in_the_report(tmp_path, capsys):
+    """An empty folder, a set where every view is rejected, and dual frames where one lens sees no board."""
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert fit_ocam_cli(empty, "--out", tmp_path / "o") == 2
+    assert capsys.readouterr().err.strip() == f"calibkit: error: no images (.bmp, .jpeg, .jpg, .png, .tif, .tiff) " \
+                                              f"found in {empty}"
+    blank = tmp_path / "blank"
+    blank.mkdir()
+    for k in range(3):  # a grey wall with sensor noise: nothing to find
+        cv2.imwrite(str(blank / f"wall_{k}.png"), np.random.default_rng(k).normal(120, 3, (200, 200)).astype(np.uint8))
+    out = tmp_path / "out_blank"
+    assert fit_ocam_cli(blank, "--out", out) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == ("calibkit: error: camera: 0 usable board views found in 3 images, at least 3 are needed "
+                       f"(why each image was rejected: {out}/report.html)") and "Traceback" not in "".join(err)
+    report = (out / "report.html").read_text()
+    assert all(f"wall_{k}.png: no complete 8x5 board found" in report for k in range(3))
+    dual = tmp_path / "dual"
+    dual.mkdir()
+    for name in ("front0001.png", "front0017.png", "back0039.png"):  # boards in the left half only
+        frame = np.hstack([cv2.rotate(grey(name), cv2.ROTATE_90_COUNTERCLOCKWISE), np.full((640, 640), 120, np.uint8)])
+        cv2.imwrite(str(dual / name), frame)
+    out = tmp_path / "out_dual"
+    assert fit_ocam_cli(dual, "--dual-fisheye", "--out", out) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        "calibkit: error: front: 0 usable board views found in 3 images, at least 3 are needed (why each image was "
+        f"rejected: {out}/report.html)")
+    report = (out / "report.html").read_text()
+    assert "rear: 3 usable views of 3" in report and "front: 0 usable views of 3" in report
+    assert "front0017.png: board found (sb-exhaustive)" in report
