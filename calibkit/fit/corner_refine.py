@@ -6,7 +6,8 @@ model onto the tangent plane of the corner's ray (where the board's edges are st
 pixels by the model's local Jacobian, and a blurred saddle ``a + b * erf(d1 / (sqrt 2 s)) * erf(d2 / (sqrt 2 s))``
 (``d1``, ``d2``: signed distances to the two grid lines through the corner) is fitted to the pixels by one
 Levenberg-Marquardt run per corner, all corners batched (:func:`fit_saddles`).  The fitted crossing is mapped back
-through the same model, so an error of the model cancels to first order.  The window reaches to just before the neighbouring grid lines.
+through the same model, so an error of the model cancels to first order.  The window reaches to just before the
+neighbouring grid lines.
 """
 from __future__ import annotations
 

@@ -144,6 +144,7 @@ def refine_ocam(initial: OCam, rotations, translations, board: np.ndarray, pixel
     names = list(INTRINSIC_NAMES) + ["a0"] + [f"a{i}" for i in range(2, order + 1)]
     return OCamFit(camera=camera, rotations=list(Rotation.from_rotvec(fitted_poses[:, :3]).as_matrix()),
                    translations=list(fitted_poses[:, 3:]), rms_px=float(np.sqrt(np.mean(squared[kept]))),
-                   per_view_rms_px=np.sqrt(np.sum(squared * kept, 1) / np.maximum(kept.sum(1), 1)), parameter_names=names,
+                   per_view_rms_px=np.sqrt(np.sum(squared * kept, 1) / np.maximum(kept.sum(1), 1)),
+                   parameter_names=names,
                    parameter_std=std[:shared], correlation=correlation, sigma0_px=sigma0,
                    converged=bool(pixel.status > 0))

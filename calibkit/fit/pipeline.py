@@ -11,7 +11,6 @@ import json
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 import calibkit
 from calibkit.cli_support import UserError, atomic_write_text
