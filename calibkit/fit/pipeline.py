@@ -289,9 +289,9 @@ def estimate_rig(results: dict, board, pattern) -> dict:
                             rotation_spread_deg=[float(s) for s in spread])
             return document
         reason = (f"the {len(transforms)} boards seen by both lenses disagree on the lens-to-lens pose: only "
-                  f"{int(agree.sum())} lie within {RIG_AGREEMENT_DEG:g} deg and {RIG_AGREEMENT_M:g} m of their "
-                  f"medoid (rotations {np.median(angle):.1f} deg from it in the median, up to {angle.max():.1f} deg); "
-                  "were the two lenses recorded at the same time?")
+                  f"{int(agree.sum())} of them lie within {RIG_AGREEMENT_DEG:g} deg and {RIG_AGREEMENT_M:g} m of "
+                  f"their medoid (rotations {np.median(angle):.1f} deg from it in the median, up to "
+                  f"{angle.max():.1f} deg); were the two lenses recorded at the same time?")
     else:
         reason = "no board was seen whole by both lenses"
     document.update(source=f"nominal back-to-back lenses ({reason})", front_from_rear=BACK_TO_BACK.tolist(),
