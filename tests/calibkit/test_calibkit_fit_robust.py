@@ -105,3 +105,31 @@ def test_rig_views_agree_only_near_their_medoid():
     agree, angle, offset = agreeing_views(transforms)
     assert agree.tolist() == [True] * 5 + [False, False]
     assert angle[5] == pytest.approx(17, abs=1.5) and offset[6] == pytest.approx(0.1, abs=0.01)
+
+
+def test_no_rig_from_shared_views_that_disagree():
+    """Boards beside a back-to-back 220° rig seen by both lenses, but with each rear view taken under another
+    lens-to-lens rotation (as two separate recordings): rig.json keeps the nominal layout and says why."""
+    from types import SimpleNamespace
+
+    from calibkit.fit.pipeline import estimate_rig
+
+    lens = calibkit.OCam.equidistant(400, 400, 220.0)
+    pattern = (7, 4)
+    points = board(*pattern) - board(*pattern).mean(0)
+    rng = np.random.default_rng(2)
+    files, front, rear = [], [], []
+    for k in range(4):
+        rotation = Rotation.from_rotvec([0, np.pi / 2, 0]) * Rotation.from_rotvec(rng.normal(0, 0.1, 3))
+        in_front = rotation.apply(points) + [0.3, 0.0, 0.0]
+        wrong = Rotation.from_rotvec([0, 0, np.radians(30 * k)]).as_matrix()  # a different rig per view
+        in_rear = in_front @ (np.diag([-1.0, 1.0, -1.0]) @ wrong).T
+        files.append(Path(f"v{k}.png"))
+        front.append(lens.project(in_front)[0])
+        rear.append(lens.project(in_rear)[0])
+    results = {name: SimpleNamespace(camera=lens, files=files, pixels=np.array(pixels))
+               for name, pixels in (("front", front), ("rear", rear))}
+    rig = estimate_rig(results, points, pattern)
+    assert rig["views_seen_by_both"] == 4 and rig["views_agreeing"] == 1
+    assert rig["front_from_rear"] == np.diag([-1.0, 1.0, -1.0, 1.0]).tolist()
+    assert "disagree on the lens-to-lens pose" in rig["reason"] and rig["source"].startswith("nominal")
