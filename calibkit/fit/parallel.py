@@ -3,7 +3,9 @@
 The worker processes are started with ``spawn`` (a forked child inherits OpenCV's and OpenBLAS's thread pools in
 a broken state and can deadlock in its first call), with single-threaded BLAS and OpenCV (one process per core
 already fills the machine; more threads only spin), and kept for the life of the program, so that each phase of a
-calibration does not pay their start-up (importing calibkit) again.
+calibration does not pay their start-up (importing calibkit) again.  As with any ``spawn`` pool, a script that
+calls this code must guard its own work with ``if __name__ == "__main__":`` (the workers import the script), or
+pass ``workers=1``.
 """
 from __future__ import annotations
 
