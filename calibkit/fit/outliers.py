@@ -1,7 +1,7 @@
 """Hard outlier rules of the fit (docs/cameras.md §4.6): which corners and views a fit's residuals reject.
 
 After the robust (Huber) fit, a corner is rejected when its residual exceeds ``CORNER_SIGMAS`` robust standard
-deviations of the kept corners' residuals; a view when more than ``MAX_CORNER_SHARE`` of its corners are, or when
+deviations of the kept corners' residuals (and ``MIN_CORNER_LIMIT_PX``); a view when more than ``MAX_CORNER_SHARE`` of its corners are, or when
 its RMS over the corners left exceeds both ``VIEW_FACTOR`` times the median view RMS and that median plus
 ``VIEW_EXCESS_PX``; the fit is then repeated.  The limits are those of the first fit and stay fixed over the
 rounds, so that the spread shrinking as outliers leave does not reject ever more.
@@ -13,6 +13,7 @@ import dataclasses
 import numpy as np
 
 CORNER_SIGMAS = 5.0
+MIN_CORNER_LIMIT_PX = 0.1  # a corner this close to the fit is never rejected (noise-free renders: sigma ~0.005 px)
 VIEW_FACTOR = 3.0
 VIEW_EXCESS_PX = 0.1  # views within this of the median are kept however small the median (noise-free renders)
 MAX_CORNER_SHARE = 0.1  # a view with more rejected corners than this share is rejected whole
@@ -41,7 +42,7 @@ def limits(residuals: np.ndarray, kept: np.ndarray) -> Limits:
     """The rejection limits of residuals (V, M, 2) with kept corners ``kept`` (V, M); the view limit is taken
     over the corners left once those beyond the corner limit are out."""
     sigma = corner_sigma(residuals, kept)
-    corner_px = CORNER_SIGMAS * max(sigma, 1e-9)
+    corner_px = max(CORNER_SIGMAS * sigma, MIN_CORNER_LIMIT_PX)
     rms = view_rms(residuals, kept & (np.linalg.norm(residuals, axis=-1) <= corner_px))
     return Limits(sigma, corner_px, view_limit(rms))
 
