@@ -1,7 +1,8 @@
 """fit-ocam end to end on 20 dual-fisheye 1280x640 board renders (Dur360BEV's 203° lenses).
 
 Prints the detection and optimisation (fit, model-based corner refinement, refits) times, wall-clock and CPU
-(the CPU time is the robust figure on a shared machine), and, per lens, the held-out RMS of our OCam fit against
+(the CPU time, of this process and of the worker processes that detect and refine, is the robust figure on a
+shared machine), and, per lens, the held-out RMS of our OCam fit against
 ``cv2.omnidir.calibrate`` on the same corners (2/3 of the views train, weighted as in ``fit-ocam``, 1/3 held out;
 each held-out view gets only its pose fitted), with the ratio, the true lens's held-out RMS on the same corners
 (the noise floor), the principal-point error with its 1-sigma from the fit's covariance and the largest ray error
@@ -22,6 +23,7 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse
+import resource
 import tempfile
 import time
 from pathlib import Path
@@ -34,6 +36,7 @@ import calibkit
 from calibkit.fit.corners import board_points
 from calibkit.fit.mei import fit_mei, omnidir_calibrate
 from calibkit.fit.ocam import fit_ocam
+from calibkit.fit.parallel import shutdown_workers
 from calibkit.fit.pipeline import detect_all, fit_lens
 from calibkit.fit.pose import held_out_rms
 from converters.synth.board import random_board_pose, render_board, write_board_set
@@ -78,9 +81,13 @@ def main() -> None:
     results = {lens: fit_lens(lens, model, found, board, pattern, size, None, fov)
                for lens, found in detections.items()}
     fit_s, fit_cpu = time.perf_counter() - start, time.process_time() - cpu
+    shutdown_workers()
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
     print(f"end to end: {detection_s + fit_s:.1f} s = detection {detection_s:.1f} s + optimisation and corner "
           f"refinement {fit_s:.1f} s ({len(files)} frames of {size[0] * (2 if dual else 1)}x{size[1]}); CPU time "
-          f"{detection_cpu:.1f} s + {fit_cpu:.1f} s")
+          f"of the main process {detection_cpu:.1f} s + {fit_cpu:.1f} s, of the worker processes (detection and "
+          f"refinement run there) {children.ru_utime + children.ru_stime:.1f} s; load average "
+          f"{os.getloadavg()[0]:.2f}")
     truth = calibkit.load_camera(work / "lens.json")
     print(f"{'lens':6} {'views':>5} {'train RMS':>10} {'held-out ours':>14} {'omnidir':>8} {'ratio':>6} "
           f"{'true lens':>9} {'ours/true':>9} {'pp err px':>9} {'pp std':>6} {'ray err deg':>11} {'order':>5}")

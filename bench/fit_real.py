@@ -4,7 +4,8 @@ Takes a folder with ``front/`` and ``back/`` upright single-lens PNGs (the Theta
 docs/cameras.md §4.5: 640x640 each, 8x5 inner corners, 30 mm squares), writes ``--frames`` raw 1280x640 frames
 ``hconcat(rot90ccw(front), rot90cw(back))`` into a work folder (frame k pairs front image k mod F with back image
 (3k + k div F) mod B, so with more frames than images the halves repeat in new pairs; each still costs a detection), and
-runs ``calibkit.fit.pipeline.run`` on them, printing wall-clock and CPU time with the load average. For each lens
+runs ``calibkit.fit.pipeline.run`` on them, printing wall-clock time with the load average and the CPU time of
+the main and worker processes (the robust figure on a shared machine). For each lens
 it also counts the halves on which OpenCV's own detectors find the board (``cv2.findChessboardCornersSB`` with
 ``CALIB_CB_EXHAUSTIVE | CALIB_CB_ACCURACY``, and ``cv2.findChessboardCorners`` with adaptive threshold and
 normalisation), the reference for "views used", and compares the held-out RMS of our OCam fit with
@@ -20,6 +21,7 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse
+import resource
 import tempfile
 import time
 from pathlib import Path
@@ -31,6 +33,7 @@ from calibkit.fit.corners import board_points
 from calibkit.fit.mei import omnidir_calibrate
 from calibkit.fit.ocam import fit_ocam
 from calibkit.fit.order import held_out_rms
+from calibkit.fit.parallel import shutdown_workers
 from calibkit.fit.pipeline import run
 
 PATTERN, SQUARE, FOV = (8, 5), 0.03, 200.0
@@ -79,8 +82,12 @@ def main() -> None:
     start, cpu = time.perf_counter(), time.process_time()
     results = run(files, PATTERN, SQUARE, dual=True, fov_deg=FOV, order=args.order, out=work / "calibration")
     wall, cpu = time.perf_counter() - start, time.process_time() - cpu
-    print(f"end to end: {wall:.1f} s for {len(files)} dual frames (CPU of the main process {cpu:.1f} s); "
-          f"load average after: {os.getloadavg()[0]:.2f}")
+    shutdown_workers()
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    workers = children.ru_utime + children.ru_stime
+    print(f"end to end: {wall:.1f} s for {len(files)} dual frames; CPU {cpu:.1f} s main process + {workers:.1f} s "
+          f"worker processes = {cpu + workers:.1f} s ({(cpu + workers) / 2:.1f} s on 2 idle cores at best); load "
+          f"average after: {os.getloadavg()[0]:.2f}")
     board = board_points(PATTERN, SQUARE)
     for result in results:
         print(f"{result.name}: {len(result.files)} views used, RMS {result.rms_px:.4f} px, order {result.order}; "

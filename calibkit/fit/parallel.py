@@ -56,7 +56,9 @@ def _pool(workers: int) -> ProcessPoolExecutor:
 
 
 @atexit.register
-def _shutdown() -> None:
+def shutdown_workers() -> None:
+    """Stop the worker processes (a later call starts new ones); their CPU time then counts as the caller's
+    children's (``resource.getrusage(RUSAGE_CHILDREN)``)."""
     for pool in _POOLS.values():
         pool.shutdown(cancel_futures=True)
     _POOLS.clear()
