@@ -24,6 +24,7 @@ MAX_ORDER = 10
 FALLBACK_ORDER = 4  # with fewer than 2 * MIN_VIEWS views
 WIDEN_STEP = 2
 ORDER_TOLERANCE = 0.05  # relative: held-out RMS this close to the best counts as equally good
+MAX_VIEWS = 24  # views the choice is made on (evenly spaced in the given order when there are more)
 OUTER_SHARE = 1 / 3  # views held out as the outermost (largest corner radius from the image centre)
 
 
@@ -61,6 +62,9 @@ def choose_order(board, pixels, size, weights=None, progress: bool = False, work
     """The OCam order for corners ``pixels`` (V, M, 2) of ``board`` (M, 3) in an image of ``size`` (W, H), fits
     weighted by ``weights`` (V, M) (0: corner left out), by held-out RMS (even / odd views, inner / outer views)."""
     weights = np.ones(pixels.shape[:2]) if weights is None else np.asarray(weights, dtype=float)
+    if len(pixels) > MAX_VIEWS:  # an evenly spread subset decides as well, at a fraction of the fits' cost
+        subset = np.unique(np.linspace(0, len(pixels) - 1, MAX_VIEWS).round().astype(int))
+        pixels, weights = pixels[subset], weights[subset]
     halves = (np.arange(0, len(pixels), 2), np.arange(1, len(pixels), 2))
     reach = np.max(np.linalg.norm(pixels - (np.array(size) - 1) / 2, axis=-1), axis=1)
     by_reach = np.argsort(reach)

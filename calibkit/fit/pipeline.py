@@ -182,7 +182,7 @@ def fit_lens(name, model, detections, board, pattern, size, order, fov_deg, keep
     square root of each corner's refinement window radius, :func:`window_radii`); then, unless ``keep_outliers``,
     the corners and views the rules of :mod:`calibkit.fit.outliers` reject are removed and the fit repeated (MEI:
     views only).  ``order`` None picks the OCam order on held-out views (:func:`choose_order`) before the
-    rejection, and again after it when something was removed."""
+    rejection, and again after it when a view was removed."""
     used = [(path, d) for path, d in detections if d.corners is not None]
     rejected = [(path, d.reason) for path, d in detections if d.corners is None]
     if len(used) < MIN_VIEWS:
@@ -212,7 +212,7 @@ def fit_lens(name, model, detections, board, pattern, size, order, fov_deg, keep
                                                                         weights, files, (fit, camera, residuals))
     pixels, kept = pixels[in_fit], kept[in_fit]
     weights = None if weights is None else weights[in_fit] * kept
-    if model == "ocam" and order is None and dropped:  # choose again without what was removed
+    if model == "ocam" and order is None and not in_fit.all():  # choose again without the views removed
         choice = choose_order(board, pixels, size, weights, progress, workers)
         notes = list(choice.notes)
         if choice.order != working:
