@@ -118,12 +118,13 @@ def _classic(gray, pattern):
 
 # (method name, detector (grey, pattern) -> (found, corners)), tried in this order until one finds the board.
 DETECTORS = (("sb", _sb), ("sb-exhaustive", _sb_exhaustive), ("classic", _classic))
+PATCH_DETECTORS = DETECTORS[:2]  # on the rectified patch the classic detector costs most and found nothing more
 
 
-def find_board(gray: np.ndarray, pattern) -> tuple[np.ndarray | None, str]:
-    """Unrefined corners (rows * cols, 2) of the first of ``DETECTORS`` that finds the whole board, and its name;
+def find_board(gray: np.ndarray, pattern, detectors=DETECTORS) -> tuple[np.ndarray | None, str]:
+    """Unrefined corners (rows * cols, 2) of the first of ``detectors`` that finds the whole board, and its name;
     (None, "") when none does."""
-    for name, detector in DETECTORS:
+    for name, detector in detectors:
         found, corners = detector(gray, pattern)
         if found:
             return corners.reshape(-1, 2).astype(np.float64), name
@@ -168,7 +169,7 @@ def detect_rectified(gray: np.ndarray, pattern, approx: calibkit.OCam):
     uv, valid = approx.project(local @ rotation.T)
     maps = np.where(valid[..., None], uv, -1.0).astype(np.float32)
     patch = cv2.remap(gray, maps[..., 0], maps[..., 1], cv2.INTER_LINEAR, borderValue=0)
-    corners, _ = find_board(patch, pattern)
+    corners, _ = find_board(patch, pattern, PATCH_DETECTORS)
     if corners is None:
         return None
     local = np.concatenate([(corners - centre) / focal, np.ones((len(corners), 1))], 1)
