@@ -68,7 +68,7 @@ def parallel_map(function, items: list, desc: str, progress: bool = True, worker
     """``[function(item) for item in items]`` computed in ``workers`` processes (default: one per core; 1 runs in
     this process), shown as a tqdm bar named ``desc``.  ``function`` and the items must pickle."""
     workers = min(workers or default_workers(), len(items))
-    bar = dict(desc=desc, total=len(items), disable=not progress)
+    bar = dict(desc=desc, total=len(items), disable=None if progress else True)  # None: off unless a terminal
     if workers <= 1:
         return [function(item) for item in tqdm(items, **bar)]
     with _child_environment():  # map submits every item now, starting the workers still missing

@@ -121,7 +121,7 @@ def write_report(out, model: str, results: list, rig: dict | None, progress: boo
                  fov_deg: float = 200.0) -> None:
     """Write ``out/report.html`` and its PNGs for the lens ``results`` (pipeline.LensResult), a verdict first."""
     sections, summary = [], []
-    for result in tqdm(results, desc="report", disable=not progress):
+    for result in tqdm(results, desc="report", disable=None if progress else True):  # None: off unless a terminal
         summary.append(f"<li><b>{result.name}</b>: " + "; ".join(map(html.escape, verdict(result, fov_deg)))
                        + "</li>")
         dual_lens = None if result.name == "camera" else result.name
