@@ -4,29 +4,15 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from calibkit.cli_support import UserError, parse_pattern
-
-
-def _pattern(text: str) -> tuple[int, int]:
-    """A board pattern whose corner order is unique (cols != rows)."""
-    cols, rows = parse_pattern(text)
-    if cols == rows:
-        raise UserError(f"--pattern: a square pattern {text!r} has no unique corner order; use cols != rows")
-    return cols, rows
 
 
 def _fit(model: str):
     def handler(args) -> None:
-        from calibkit.fit.pipeline import run
+        from calibkit.fit.api import fit
 
-        if args.square <= 0:
-            raise UserError(f"--square must be positive, got {args.square}")
-        if not 90 < args.fov < 360:
-            raise UserError(f"--fov must lie between 90 and 360 degrees, got {args.fov}")
-        if args.order is not None and not 2 <= args.order <= 12:
-            raise UserError(f"--order must lie between 2 and 12, got {args.order}")
-        results = run(args.paths, _pattern(args.pattern), args.square, model=model, dual=args.dual_fisheye,
-                      fov_deg=args.fov, order=args.order, out=Path(args.out), keep_outliers=args.keep_outliers)
+        results = fit(model, args.paths, pattern=args.pattern, square=args.square, out=args.out,
+                      dual_fisheye=args.dual_fisheye, fov_deg=args.fov, order=args.order,
+                      keep_outliers=args.keep_outliers)
         for result in results:
             state = "" if result.converged else " (DID NOT CONVERGE)"
             skipped = ", ".join(f"{f.name}: {r}" for f, r in result.rejected) or "none"

@@ -11,7 +11,7 @@ from scipy.optimize import minimize_scalar
 from scipy.spatial.transform import Rotation
 
 import calibkit
-from calibkit.cli_support import ArgumentParser, run_cli
+from calibkit.cli_support import ArgumentParser, UserError, run_cli
 from calibkit.fit.commands import add_commands
 from calibkit.fit.corners import _refine, board_points, canonical_order, detect_corners, detect_rectified
 from calibkit.fit.dual import rig_from_shared_views, split_dual, stored_from_upright, upright_from_stored
@@ -236,3 +236,17 @@ def test_bad_input_is_one_line_and_exit_code_2(tmp_path, single_set, capsys):
                                             f"at least 3 are needed (why each image was rejected: {tmp_path}/o/"
                                             "report.html)")
     assert calibkit_fit(["fit-ocam", str(empty), "--pattern", "6x6", "--square", "0.03", "--out", "x"]) == 2
+
+
+def test_the_python_api_fits_what_the_command_writes(single_set, single_fit, tmp_path, capsys):
+    root, _, _ = single_set
+    (lens,) = calibkit.fit_ocam([root / "images"], pattern="9x6", square=SQUARE, fov_deg=220.0, out=tmp_path,
+                                progress=False)
+    written = calibkit.load_camera(single_fit / "camera.json")
+    assert lens.camera.to_dict() == written.to_dict()
+    assert calibkit.load_camera(tmp_path / "camera.json").to_dict() == written.to_dict()
+    with pytest.raises(UserError, match="has no unique corner order") as raised:
+        calibkit.fit_ocam([root / "images"], pattern=(9, 9), square=SQUARE, out=tmp_path / "x")
+    assert calibkit_fit(["fit-ocam", str(root / "images"), "--pattern", "9x9", "--square", str(SQUARE),
+                         "--out", str(tmp_path / "y")]) == 2
+    assert "has no unique corner order" in capsys.readouterr().err and "square pattern" in str(raised.value)
