@@ -207,12 +207,21 @@ RUN_CACHES.append(KEPT_BOXES)
 
 
 def sequence_boxes(root: Path, sequence: str) -> SequenceBoxes:
-    """The boxes of a sequence, read once; BadInput naming the XML when it is bad."""
+    """The boxes of a sequence, read once; BadInput naming the XML when it is bad, or when a dynamic object's
+    ``timestamp`` names no frame of the sequence (it would be dropped without a word)."""
     boxes = KEPT_BOXES.get((root, sequence))
     if boxes is None:
         boxes = KEPT_BOXES.keep((root, sequence), read_sequence_boxes(root, sequence))
     if isinstance(boxes, str):
         raise BadInput(boxes)
+    frames = len(load_sequence(root, sequence).lidar_stamps)
+    stamps = boxes.objects.timestamp
+    outside = np.flatnonzero((stamps < -1) | (stamps >= frames))
+    if outside.size:
+        k = int(outside[0])
+        raise BadInput(f"{bbox_xml(root, sequence)}: object semanticId {int(boxes.objects.kitti_id[k])} instanceId "
+                       f"{int(boxes.objects.instance_id[k])}: field 'timestamp' {int(stamps[k])} names no frame of "
+                       f"the sequence (0..{frames - 1}, or -1 for a static object)")
     return boxes
 
 
