@@ -290,10 +290,17 @@ def plan_scenes(root: Path, subsample: int, options: Options) -> list[ScenePlan]
             continue
         frames = [f for f in range(start, window.end + 1)
                   if f in data.poses and f < len(data.lidar_stamps) and data.lidar_stamps[f] is not None]
+        if not frames:
+            listing = root / "data_3d_semantics" / "train" / f"2013_05_28_drive_{window.split}.txt"
+            error = (f"{listing}: window {window.sequence} {start}-{window.end} has no frame with a pose, a "
+                     "timestamp and a scan")
+            if not options.skip_bad:
+                raise BadInput(error)
+            plans.append(ScenePlan(name, SPLIT_NAMES[window.split], window.sequence, (), error))
+            continue
         kept = frames[::subsample] if window.split == "train" else frames
-        if kept:
-            sweeps = tuple(sorted(set(frames) - set(kept)))
-            plans.append(ScenePlan(name, SPLIT_NAMES[window.split], window.sequence, tuple(kept), sweeps=sweeps))
+        sweeps = tuple(sorted(set(frames) - set(kept)))
+        plans.append(ScenePlan(name, SPLIT_NAMES[window.split], window.sequence, tuple(kept), sweeps=sweeps))
     return plans
 
 
