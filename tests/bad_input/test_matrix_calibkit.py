@@ -2,8 +2,8 @@
 2 with one line naming the file (or option) and what is wrong, no traceback, and leaves no output.
 
 Classes that do not apply: *dangling reference* and *path escape* (a calibration file names no other file; the
-commands read exactly the paths given). ``fit-ocam`` / ``fit-mei`` live in calibkit/fit (owned elsewhere; see the
-branch report); ``fit-extrinsics`` has its pairs file here and its other inputs in
+commands read exactly the paths given). ``fit-ocam`` options and inputs are rows here, its real-photo refusals in
+tests/calibkit/test_calibkit_fit_real.py; ``fit-extrinsics`` has its pairs file here and its other inputs in
 tests/calibkit/test_calibkit_extrinsics_cli.py, ``fill-dur360bev`` in test_calibkit_fill_dur360bev.py. NaN in a points or pixels array
 is not refused: the commands write NaN for rows that do not map (``project --help``), so a NaN row read back (an
 ``unproject`` result fed to ``project``) maps to NaN again.
@@ -183,3 +183,51 @@ def test_bad_extrinsics_pairs(content, words, tmp_path, capsys):
     assert main(["fit-extrinsics", "--camera", str(YAML), "--pairs", str(pairs), "--out", str(out)]) == 2
     one_error_line(capsys, "calibkit", str(pairs), words)
     assert not out.exists()
+
+
+@pytest.fixture(scope="module")
+def board_images(tmp_path_factory) -> dict[str, Path]:
+    """Folders of images: ``plain`` (a PNG without a board), ``truncated`` (half a JPEG), ``junk`` (text named
+    .png)."""
+    import cv2
+
+    root = tmp_path_factory.mktemp("boards")
+    for name in ("plain", "truncated", "junk"):
+        (root / name).mkdir()
+    cv2.imwrite(str(root / "plain" / "plain.png"), np.full((120, 160), 128, np.uint8))
+    ok, jpeg = cv2.imencode(".jpg", np.full((120, 160, 3), 90, np.uint8))
+    (root / "truncated" / "half.jpg").write_bytes(jpeg.tobytes()[: len(jpeg) // 2])
+    (root / "junk" / "not_an_image.png").write_text("hello")
+    return {name: root / name for name in ("plain", "truncated", "junk")}
+
+
+@pytest.mark.parametrize("options, words", [
+    (["--square", "nan"], "--square must be positive"), (["--square", "-0.05"], "--square must be positive"),
+    (["--fov", "nan"], "--fov must lie between 90 and 360"), (["--order", "1"], "--order must lie between 2 and 12"),
+    (["--pattern", "9x9"], "no unique corner order"), (["--pattern", "9"], "--pattern"),
+], ids=["non-finite square", "negative square", "non-finite fov", "order out of range", "square pattern",
+        "pattern of wrong type"])
+def test_fit_ocam_options(options, words, board_images, tmp_path, capsys):
+    argv = {"--pattern": "9x6", "--square": "0.05"}
+    argv.update(dict(zip(options[::2], options[1::2])))
+    out = tmp_path / "calibration"
+    assert main(["fit-ocam", str(board_images["plain"]), *[v for kv in argv.items() for v in kv], "--out",
+                 str(out)]) == 2
+    one_error_line(capsys, "calibkit", words)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("case", ["missing path", "empty folder", "not an image", "truncated image",
+                                  "no usable board"])
+def test_fit_ocam_inputs(case, board_images, tmp_path, capsys):
+    source, words = {"missing path": (tmp_path / "nope", str(tmp_path / "nope")),
+                     "empty folder": (tmp_path / "empty", str(tmp_path / "empty")),
+                     "not an image": (board_images["junk"], "not_an_image.png: not a readable image"),
+                     "truncated image": (board_images["truncated"], "half.jpg: not a readable image"),
+                     "no usable board": (board_images["plain"], "usable board")}[case]
+    if case == "empty folder":
+        source.mkdir()
+    out = tmp_path / "calibration"
+    assert main(["fit-ocam", str(source), "--pattern", "9x6", "--square", "0.05", "--out", str(out)]) == 2
+    one_error_line(capsys, "calibkit", words)
+    assert not (out / "camera.json").exists()
