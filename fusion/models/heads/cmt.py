@@ -20,7 +20,7 @@ from torch import nn
 from fusion.geometry.grids import CartesianGrid
 from fusion.models.heads import box_coding
 from fusion.models.heads.center_head import HEATMAP_PRIOR_BIAS
-from fusion.models.heads.transfusion_head import matched_query_losses, ranked_detections
+from fusion.models.heads.transfusion_head import QueryDecoderLayer, matched_query_losses, ranked_detections
 
 
 def sine_encoding(positions: torch.Tensor, frequencies: int) -> torch.Tensor:
@@ -45,29 +45,6 @@ def ray_coordinates(rays: torch.Tensor, cam_to_ego: torch.Tensor, depths: torch.
 
 def _position_mlp(in_features: int, channels: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(in_features, channels), nn.ReLU(inplace=True), nn.Linear(channels, channels))
-
-
-class _DecoderLayer(nn.Module):
-    """Self-attention over the queries, cross-attention to the tokens, FFN; post-norm; positions added to the
-    queries and keys of both attentions."""
-
-    def __init__(self, channels: int, heads: int, ffn: int, dropout: float):
-        super().__init__()
-        self.self_attention = nn.MultiheadAttention(channels, heads, dropout=dropout, batch_first=True)
-        self.cross_attention = nn.MultiheadAttention(channels, heads, dropout=dropout, batch_first=True)
-        self.ffn = nn.Sequential(nn.Linear(channels, ffn), nn.ReLU(inplace=True), nn.Dropout(dropout),
-                                 nn.Linear(ffn, channels))
-        self.norms = nn.ModuleList(nn.LayerNorm(channels) for _ in range(3))
-        self.dropout = nn.Dropout(dropout)
-
-    def forward(self, query, query_pos, tokens, token_pos, ignored=None):
-        """query / query_pos ``[B, P, C]``, tokens / token_pos ``[B, T, C]``, ignored ``[B, T]`` (True = masked)
-        -> ``[B, P, C]``."""
-        q = query + query_pos
-        query = self.norms[0](query + self.dropout(self.self_attention(q, q, query)[0]))
-        attended = self.cross_attention(query + query_pos, tokens + token_pos, tokens, key_padding_mask=ignored)[0]
-        query = self.norms[1](query + self.dropout(attended))
-        return self.norms[2](query + self.dropout(self.ffn(query)))
 
 
 class CMTHead(nn.Module):
@@ -100,7 +77,7 @@ class CMTHead(nn.Module):
         self.reference_points = nn.Embedding(num_queries, 3)
         nn.init.uniform_(self.reference_points.weight, 0.0, 1.0)
         self.query_position = _position_mlp(6 * self.frequencies, hidden)
-        self.layers = nn.ModuleList(_DecoderLayer(hidden, heads, ffn, dropout) for _ in range(layers))
+        self.layers = nn.ModuleList(QueryDecoderLayer(hidden, heads, ffn, dropout) for _ in range(layers))
         self.classifier = nn.Linear(hidden, len(class_names))
         nn.init.constant_(self.classifier.bias, HEATMAP_PRIOR_BIAS)
         self.regressor = nn.Sequential(nn.Linear(hidden, hidden), nn.ReLU(inplace=True),

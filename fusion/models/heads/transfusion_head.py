@@ -55,8 +55,9 @@ class _PositionEmbedding(nn.Module):
         return self.net(positions.permute(0, 2, 1))
 
 
-class _DecoderLayer(nn.Module):
-    """Self-attention over queries, cross-attention to the BEV, FFN; post-norm."""
+class QueryDecoderLayer(nn.Module):
+    """Self-attention over the queries, cross-attention to the keys, FFN; post-norm; positions added to the queries
+    and keys of both attentions (TransFusion's and CMT's decoder layer)."""
 
     def __init__(self, channels: int, heads: int, ffn: int, dropout: float):
         super().__init__()
@@ -67,11 +68,12 @@ class _DecoderLayer(nn.Module):
         self.norms = nn.ModuleList(nn.LayerNorm(channels) for _ in range(3))
         self.dropout = nn.Dropout(dropout)
 
-    def forward(self, query, query_pos, key, key_pos):
-        """query ``[B, P, C]``, key ``[B, HW, C]``, positions embedded the same way."""
+    def forward(self, query, query_pos, key, key_pos, ignored=None):
+        """query / query_pos ``[B, P, C]``, key / key_pos ``[B, T, C]``, ignored ``[B, T]`` (True = masked key)
+        -> ``[B, P, C]``."""
         q = query + query_pos
         query = self.norms[0](query + self.dropout(self.self_attention(q, q, query)[0]))
-        attended = self.cross_attention(query + query_pos, key + key_pos, key)[0]
+        attended = self.cross_attention(query + query_pos, key + key_pos, key, key_padding_mask=ignored)[0]
         query = self.norms[1](query + self.dropout(attended))
         return self.norms[2](query + self.dropout(self.ffn(query)))
 
@@ -104,7 +106,7 @@ class TransFusionHead(nn.Module):
         self.class_encoding = nn.Conv1d(classes, hidden, 1)
         self.query_position = _PositionEmbedding(hidden)
         self.key_position = _PositionEmbedding(hidden)
-        self.decoder = _DecoderLayer(hidden, heads, ffn, dropout)
+        self.decoder = QueryDecoderLayer(hidden, heads, ffn, dropout)
         sizes = {"center": 2, "height": 1, "dim": 3, "rot": 2, "heatmap": classes}
         if with_velocity:
             sizes["vel"] = 2
