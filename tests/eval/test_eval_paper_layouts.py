@@ -24,7 +24,7 @@ def _weaker(submission: dict, keep_every: int) -> dict:
 
 @pytest.fixture(scope="module")
 def kitti360_files(tmp_path_factory):
-    """KITTI-360 GT and four submissions: ``strong`` twice (a tie), ``medium``, ``weak``."""
+    """KITTI-360 GT and submissions ``strong``, ``medium``, ``weak``, and copies of the last two (ties)."""
     folder = tmp_path_factory.mktemp("paper")
     gt, strong = random_scene(eval.preset("kitti360"), seed=5, n_samples=6)
     paths = {"gt": folder / "gt.json"}
@@ -32,6 +32,9 @@ def kitti360_files(tmp_path_factory):
     for name, content in (("strong", strong), ("medium", _weaker(strong, 3)), ("weak", _weaker(strong, 2))):
         paths[name] = folder / f"{name}.json"
         paths[name].write_text(json.dumps(content))
+    for name in ("medium", "weak"):  # the same submission under a second name (one file is refused twice)
+        paths[f"{name} again"] = folder / f"{name}_again.json"
+        paths[f"{name} again"].write_bytes(paths[name].read_bytes())
     return folder, paths
 
 
@@ -49,7 +52,7 @@ def _cells(line: str) -> list[str]:
 def test_kitti360_layout_groups_rows_by_modality_with_the_papers_columns(kitti360_files, tmp_path):
     _, paths = kitti360_files
     lines = _board(paths, "kitti360", ["ga_hf_c", "centerpoint", "dap_bevdet", "my_model"],
-                   ["strong", "medium", "weak", "weak"], "paper-kitti360", tmp_path)
+                   ["strong", "medium", "weak", "weak again"], "paper-kitti360", tmp_path)
     assert _cells(lines[0]) == ["Model", "Modality", "Coord.", "mAP", "NDS", "NDS₋ᵥ", "mATE", "mASE", "mAOE", "mAVE",
                                 "AP car", "AP bus"]
     rows = [_cells(line) for line in lines[1:]]
@@ -77,13 +80,14 @@ def test_a_shared_best_value_is_not_bold_and_the_next_one_is_underlined():
 def test_polar_and_fusion_ablation_layouts(kitti360_files, tmp_path):
     _, paths = kitti360_files
     lines = _board(paths, "kitti360", ["dap_bevdet_large", "bevdet", "dap_bevdet", "da_bevdet"],
-                   ["strong", "weak", "medium", "weak"], "paper-polar-ablation", tmp_path / "polar")
+                   ["strong", "weak", "medium", "weak again"], "paper-polar-ablation", tmp_path / "polar")
     assert _cells(lines[0]) == ["Model Config", "D.A.", "Polar", "mAP", "NDS", "AP car"]
     assert [_cells(line)[:3] for line in lines[1:]] == [["BEVDet", "-", "-"], ["DAP-BEVDet", "✓", "✓"],
                                                          ["DA-BEVDet", "✓", "-"], ["DAP-BEVDet (Large)", "✓", "✓"]]
     assert _cells(lines[4])[3].startswith("**") and _cells(lines[2])[3].startswith("<u>")
     lines = _board(paths, "kitti360", ["ga_hf_c", "ga_hf_se", "ga_hf_concat", "ga_hf_gated", "ga_hf_crossattn"],
-                   ["strong", "medium", "weak", "weak", "medium"], "paper-fusion-ablation", tmp_path / "fusion")
+                   ["strong", "medium", "weak", "weak again", "medium again"], "paper-fusion-ablation",
+                   tmp_path / "fusion")
     assert _cells(lines[0]) == ["Fusion Strategy", "mAP", "NDS", "mAOE"]
     assert [_cells(line)[0] for line in lines[1:]] == ["Concat.", "SELayer", "Gated-Attn.", "Cross-Attn.", "DA-WCM"]
     assert _cells(lines[5])[1].startswith("**")
