@@ -119,10 +119,11 @@ def train(config: DetectorConfig, data, out, *, split: str | None = None, val_sp
           sync_bn: bool = False, augment: bool = True, image_rotation: float | None = None, workers: int = 0,
           seed: int = 0, device: str = "cpu", lr_scale: tuple[tuple[str, float], ...] | None = None,
           init_from: str | None = None, freeze_loaded: bool = False, resume: bool = False,
-          progress: bool = True) -> TrainResult:
+          progress: bool = True, source: str | None = None) -> TrainResult:
     """Train ``config`` on split ``split`` (default ``<dataset>_train``) of the store ``data`` into the run folder
     ``out``, as ``fusionkit train`` with the same option names (``image_rotation`` in degrees; None = the size's
-    recipe). Under ``torchrun`` every process trains a DistributedDataParallel replica."""
+    recipe). Under ``torchrun`` every process trains a DistributedDataParallel replica. ``source`` (e.g. the config
+    file) is named in the error of a config that does not build."""
     import torch
 
     from fusion.data.dataset import Augmentation
@@ -134,7 +135,7 @@ def train(config: DetectorConfig, data, out, *, split: str | None = None, val_sp
                             weight_decay=weight_decay, warmup_steps=warmup_steps, grad_clip=grad_clip,
                             checkpoint_every=checkpoint_every, validate_every=validate_every, precise_bn=precise_bn,
                             image_rotation=image_rotation, workers=workers)
-    model = build_model(config)  # reject a bad config before any data is read
+    model = build_model(config, source)  # reject a bad config before any data is read
     recipe = TRAINING[config.size]
     lr_scale = checked_lr_scale(lr_scale if lr_scale is not None else recipe.get("lr_scale", ()))
     if init_from is not None:

@@ -156,7 +156,6 @@ def _params(args) -> int:
 
 def _train(args) -> int:
     config = resolve_config(args)
-    api.build_model(config, args.config)  # a bad config names the config file
     result = api.train(config, args.data, args.out, split=args.split, val_split=args.val_split,
                        max_steps=args.max_steps, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
                        weight_decay=args.weight_decay, warmup_steps=args.warmup_steps, grad_clip=args.grad_clip,
@@ -164,7 +163,7 @@ def _train(args) -> int:
                        precise_bn=args.precise_bn, sync_bn=args.sync_bn, augment=not args.no_augment,
                        image_rotation=args.image_rotation, workers=args.workers, seed=args.seed, device=args.device,
                        lr_scale=lr_scale_argument(args.lr_scale), init_from=args.init_from,
-                       freeze_loaded=args.freeze_loaded, resume=args.resume)
+                       freeze_loaded=args.freeze_loaded, resume=args.resume, source=args.config)
     if result.rank == 0:  # the one process that wrote the run folder reports it
         last = result.history[-1] if result.history else {}
         print(f"step {result.step}/{result.total_steps}  loss {last.get('loss/total', float('nan')):.4f}  -> {args.out}")
